@@ -1,0 +1,37 @@
+"""jaxabc: JAX-accelerated, vectorised Artificial Bee Colony path planning for USVs."""
+
+from jaxabc import clearance, colony, cost, gridsearch, scenes, smooth
+from jaxabc.cost import CostParams, path_cost, path_length
+from jaxabc.scene import (
+    Scene,
+    pad_grid,
+    pad_scene,
+    serial_to_xy,
+    stack_scenes,
+    xy_to_serial,
+)
+from jaxabc.solve import Config, Result, solve, solve_batch
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Config",
+    "CostParams",
+    "Result",
+    "Scene",
+    "clearance",
+    "colony",
+    "cost",
+    "gridsearch",
+    "pad_grid",
+    "pad_scene",
+    "path_cost",
+    "path_length",
+    "scenes",
+    "serial_to_xy",
+    "smooth",
+    "solve",
+    "solve_batch",
+    "stack_scenes",
+    "xy_to_serial",
+]

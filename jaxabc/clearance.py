@@ -1,0 +1,224 @@
+"""Exact clearance of points and polylines against the blocked cells of a grid.
+
+Clearance is the Euclidean distance to the nearest blocked cell (a closed unit square) or to
+the outside of the map. The functions here are exact within a capped range: any distance below
+``CAP`` (1.5 cells for polylines, 2 cells for points) is returned exactly, larger distances are
+returned as ``CAP``. This is enough to certify a safety margin below ``CAP`` and it keeps every
+query local (a 5x5 neighbourhood of cells), so it costs the same on any map size.
+
+These functions decide ``Result.feasible``; the optimiser itself uses the smooth, interpolated
+signed-distance field in :mod:`jaxabc.cost`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+# Cells of blocked padding around the map: the outside of the map counts as blocked.
+PAD = 2
+# Neighbourhood radius in cells. Boxes at offset >= RADIUS+1 are at least RADIUS away from any
+# point of the centre cell, so distances below RADIUS are exact.
+RADIUS = 2
+POINT_CAP = float(RADIUS)
+# A polyline piece of length <= 1 stays within 0.5 of its midpoint, so distances below
+# RADIUS - 0.5 from the piece are exact.
+PIECE_CAP = RADIUS - 0.5
+MAX_MARGIN = PIECE_CAP
+
+_OFF = jnp.arange(-RADIUS, RADIUS + 1)
+
+
+def pad_blocked(grid):
+    """Pads an ``(H, W)`` bool grid with ``PAD`` blocked cells on every side."""
+    return jnp.pad(jnp.asarray(grid, bool), PAD, constant_values=True)
+
+
+def _neighbourhood(centres, padded, height):
+    """Boxes of the 5x5 cells around the cell containing each centre.
+
+    Returns:
+      lo, hi: ``(..., 25, 2)`` lower-left and upper-right corners of the boxes (world coords).
+      blocked: ``(..., 25)`` bool.
+    """
+    col = jnp.floor(centres[..., 0]).astype(jnp.int32)
+    row = (height - 1 - jnp.floor(centres[..., 1])).astype(jnp.int32)
+    rows = row[..., None, None] + _OFF[:, None]  # (..., 5, 1)
+    cols = col[..., None, None] + _OFF[None, :]  # (..., 1, 5)
+    rows, cols = jnp.broadcast_arrays(rows, cols)
+    rows = rows.reshape(rows.shape[:-2] + (-1,))
+    cols = cols.reshape(cols.shape[:-2] + (-1,))
+    pr = jnp.clip(rows + PAD, 0, padded.shape[0] - 1)
+    pc = jnp.clip(cols + PAD, 0, padded.shape[1] - 1)
+    blocked = padded[pr, pc]
+    lo = jnp.stack([cols, height - rows - 1], -1).astype(centres.dtype)
+    return lo, lo + 1.0, blocked
+
+
+def _outside(points, height, width):
+    x, y = points[..., 0], points[..., 1]
+    return (x < 0) | (x > width) | (y < 0) | (y > height)
+
+
+def point_clearance(points, padded, height, width):
+    """Exact clearance of points, capped at ``POINT_CAP``.
+
+    Args:
+      points: ``(..., 2)`` world coordinates.
+      padded: ``(H + 2*PAD, W + 2*PAD)`` bool, from :func:`pad_blocked`.
+      height, width: the map's ``H`` and ``W`` (static ints).
+
+    Returns:
+      ``(...)`` distances; 0 inside a blocked cell or outside the map.
+    """
+    points = jnp.asarray(points)
+    lo, hi, blocked = _neighbourhood(points, padded, height)
+    p = points[..., None, :]
+    gap = jnp.maximum(jnp.maximum(lo - p, p - hi), 0.0)
+    d = jnp.sqrt(jnp.sum(gap * gap, -1))
+    d = jnp.min(jnp.where(blocked, d, POINT_CAP), -1)
+    d = jnp.minimum(d, POINT_CAP)
+    return jnp.where(_outside(points, height, width), 0.0, d)
+
+
+def _point_segment_sq(p, a, b):
+    ab = b - a
+    denom = jnp.sum(ab * ab, -1)
+    t = jnp.clip(jnp.sum((p - a) * ab, -1) / jnp.where(denom > 0, denom, 1.0), 0.0, 1.0)
+    q = a + t[..., None] * ab
+    return jnp.sum((p - q) ** 2, -1)
+
+
+def _segment_hits_box(a, b, lo, hi):
+    """Liang-Barsky slab test: does segment ``a -> b`` meet the closed box ``[lo, hi]``?"""
+    d = b - a
+    nz = jnp.abs(d) > 0
+    inv = 1.0 / jnp.where(nz, d, 1.0)
+    t1 = (lo - a) * inv
+    t2 = (hi - a) * inv
+    inside_slab = (a >= lo) & (a <= hi)
+    tmin = jnp.where(nz, jnp.minimum(t1, t2), jnp.where(inside_slab, -jnp.inf, jnp.inf))
+    tmax = jnp.where(nz, jnp.maximum(t1, t2), jnp.where(inside_slab, jnp.inf, -jnp.inf))
+    enter = jnp.maximum(jnp.max(tmin, -1), 0.0)
+    leave = jnp.minimum(jnp.min(tmax, -1), 1.0)
+    return enter <= leave
+
+
+def segment_box_distance(a, b, lo, hi):
+    """Exact distance between segments ``a -> b`` and closed boxes ``[lo, hi]`` (broadcast).
+
+    Two disjoint convex sets in the plane are closest at a vertex of one of them, so the
+    distance is the smallest of the endpoint-to-box and corner-to-segment distances.
+    """
+    def point_box_sq(p):
+        gap = jnp.maximum(jnp.maximum(lo - p, p - hi), 0.0)
+        return jnp.sum(gap * gap, -1)
+
+    corners = [lo, hi, jnp.stack([lo[..., 0], hi[..., 1]], -1),
+               jnp.stack([hi[..., 0], lo[..., 1]], -1)]
+    d2 = jnp.minimum(point_box_sq(a), point_box_sq(b))
+    for c in corners:
+        d2 = jnp.minimum(d2, _point_segment_sq(c, a, b))
+    return jnp.where(_segment_hits_box(a, b, lo, hi), 0.0, jnp.sqrt(d2))
+
+
+def piece_clearance(a, b, padded, height, width):
+    """Exact clearance of short segments (length <= 1), capped at ``PIECE_CAP``.
+
+    Args:
+      a, b: ``(..., 2)`` endpoints; each piece must be at most one cell long.
+      padded: from :func:`pad_blocked`.
+
+    Returns:
+      ``(...)`` distances, 0 where the piece touches a blocked cell or leaves the map.
+    """
+    mid = 0.5 * (a + b)
+    lo, hi, blocked = _neighbourhood(mid, padded, height)
+    d = segment_box_distance(a[..., None, :], b[..., None, :], lo, hi)
+    d = jnp.min(jnp.where(blocked, d, PIECE_CAP), -1)
+    d = jnp.minimum(d, PIECE_CAP)
+    out = _outside(a, height, width) | _outside(b, height, width)
+    return jnp.where(out, 0.0, d)
+
+
+def polyline_clearance(path, padded, height, width, *, pieces_per_segment=1):
+    """Exact clearance (capped at ``PIECE_CAP``) of a polyline, per segment.
+
+    Args:
+      path: ``(..., M, 2)`` points joined by straight segments.
+      padded: from :func:`pad_blocked`.
+      pieces_per_segment: each segment is split into this many equal pieces; choose it so
+        that every piece is at most one cell long (static int).
+
+    Returns:
+      ``(..., M - 1)`` clearance of each segment. A segment longer than
+      ``pieces_per_segment`` cells cannot be certified this way and gets clearance 0, so the
+      result is always a lower bound (exact below ``PIECE_CAP`` otherwise).
+    """
+    a, b = path[..., :-1, :], path[..., 1:, :]
+    n = pieces_per_segment
+    if n > 1:
+        t = jnp.arange(n + 1, dtype=path.dtype) / n
+        pts = a[..., None, :] + t[:, None] * (b - a)[..., None, :]  # (..., M-1, n+1, 2)
+        d = jnp.min(piece_clearance(pts[..., :-1, :], pts[..., 1:, :], padded, height, width),
+                    -1)
+    else:
+        d = piece_clearance(a, b, padded, height, width)
+    length = jnp.sqrt(jnp.sum((b - a) ** 2, -1))
+    return jnp.where(length <= n * (1.0 + 1e-6), d, 0.0)
+
+
+def densify(path, extra: int):
+    """Adds ``extra`` points spread evenly by arc length to a polyline, keeping its vertices.
+
+    The result ``(..., M + extra, 2)`` traces exactly the same curve; every piece is at most
+    ``length / extra`` long and lies on one original segment.
+    """
+    seg = jnp.sqrt(jnp.sum(jnp.diff(path, axis=-2) ** 2, -1))
+    cum = jnp.concatenate([jnp.zeros(seg.shape[:-1] + (1,), seg.dtype),
+                           jnp.cumsum(seg, -1)], -1)  # (..., M)
+    total = cum[..., -1:]
+    s = total * (jnp.arange(extra, dtype=seg.dtype) + 0.5) / extra
+    pos = jnp.sort(jnp.concatenate([cum, s], -1), -1)  # (..., M + extra)
+    m = path.shape[-2]
+
+    def interp(p, c, q):
+        i = jnp.clip(jnp.searchsorted(c, q, side="right") - 1, 0, m - 2)
+        span = c[i + 1] - c[i]
+        t = jnp.where(span > 0, (q - c[i]) / jnp.where(span > 0, span, 1.0), 0.0)
+        return p[i] + jnp.clip(t, 0.0, 1.0)[:, None] * (p[i + 1] - p[i])
+
+    f = interp
+    for _ in range(path.ndim - 2):
+        f = jax.vmap(f)
+    out = f(path, cum, pos)
+    # Keep the end points bit-exact.
+    return out.at[..., 0, :].set(path[..., 0, :]).at[..., -1, :].set(path[..., -1, :])
+
+
+def certify(path, padded, height, width, extra: int):
+    """Exact clearance (capped at ``PIECE_CAP``) of a polyline ``(..., M, 2)``.
+
+    The polyline is :func:`densify`-ed with ``extra`` points so that its pieces are short,
+    then checked piece by piece; pieces that stay longer than one cell count as clearance 0,
+    so the result is a lower bound that is exact whenever ``length <= extra``.
+
+    Returns:
+      ``(...)`` the smallest clearance along the polyline.
+    """
+    dense = densify(path, extra)
+    return jnp.min(polyline_clearance(dense, padded, height, width), -1)
+
+
+def lipschitz_clearance(path, padded, height, width):
+    """Cheap lower bound of each segment's clearance: ``(d_a + d_b - length) / 2``.
+
+    Clearance is 1-Lipschitz, so along a segment it is at least ``d_a - |p - a|`` and
+    ``d_b - |p - b|``; the bound is tight for short segments far from obstacles.
+
+    Returns:
+      ``(..., M - 1)`` per-segment lower bounds.
+    """
+    d = point_clearance(path, padded, height, width)
+    length = jnp.sqrt(jnp.sum(jnp.diff(path, axis=-2) ** 2, -1))
+    return 0.5 * (d[..., :-1] + d[..., 1:] - length)

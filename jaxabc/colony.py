@@ -1,0 +1,320 @@
+"""Objective-agnostic, vectorised Artificial Bee Colony (the paper's traditional ABC, Eq. 2-6).
+
+The whole colony is one array of ``S`` food sources of dimension ``D``; every phase is a pure
+function of a :class:`ColonyState`, and :func:`run` drives them with one ``lax.scan``.
+
+Semantics, per iteration:
+
+* **Employed bees** (Eq. 3): each source ``i`` perturbs one uniformly drawn dimension ``j``
+  towards or away from a partner ``k != i`` (drawn as ``i + U{1..S-1} mod S``, no rejection
+  loop): ``v_ij = x_ij + phi (x_ij - x_kj)``, ``phi ~ U(-1, 1)``, clipped to the bounds.
+  Greedy selection keeps the better of ``x_i`` and ``v_i``.
+* **Onlooker bees** (Eq. 4-5): ``S`` onlookers each pick a source by roulette on the fitness
+  ``1/(1+f)`` (``f >= 0``) or ``1+|f|`` (``f < 0``) and make the same kind of move from it.
+  *Vectorised semantics:* all onlookers move from the sources as they stand after the employed
+  phase (the sequential algorithm would let a later onlooker see an earlier one's update).
+  When several onlookers pick the same source, the best of their candidates competes with it.
+  A source's trial counter is reset when it improves, otherwise it grows by the number of
+  onlookers that failed on it.
+* **Scout bee** (Eq. 6): the source with the most trials is abandoned when its counter exceeds
+  ``limit`` and replaced by a fresh one (uniform in the bounds unless a ``sampler`` is given).
+  At most one scout per iteration, as in Karaboga's original ABC.
+* The best source ever seen is kept in ``best_x`` / ``best_cost`` (monotone non-increasing).
+
+Greedy selection compares costs, which is equivalent to comparing Eq. (4) fitness (a strictly
+decreasing function of the cost) but does not lose resolution when ``1/(1+f)`` rounds. NaN
+costs count as ``+inf`` everywhere.
+
+Objectives that are cheap to re-evaluate after a one-coordinate change can supply an
+:class:`Objective` with a ``partial`` evaluator; a plain ``f(x) -> cost`` works too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class Objective(NamedTuple):
+    """An objective for the colony.
+
+    ``full(x) -> (cost, aux)`` evaluates sources ``x (S, D)``; ``partial(x_new, dims, aux)``
+    re-evaluates sources of which only coordinate ``dims (S,)`` changed, given the ``aux``
+    (any pytree with leading axis ``S``) of the sources they came from.
+    """
+
+    full: Callable[[jax.Array], tuple[jax.Array, Any]]
+    partial: Callable[[jax.Array, jax.Array, Any], tuple[jax.Array, Any]]
+
+
+def as_objective(f) -> Objective:
+    """Wraps ``f(x (S, D)) -> (S,)`` as an :class:`Objective` (no incremental evaluation)."""
+    if isinstance(f, Objective):
+        return f
+
+    def full(x):
+        return f(x), jnp.zeros(x.shape[:1], x.dtype)
+
+    def partial(x, dims, aux):
+        del dims
+        return full(x)
+
+    return Objective(full, partial)
+
+
+class ColonyState(NamedTuple):
+    """Run state of the colony (a pytree)."""
+
+    sources: jax.Array  # (S, D) float, food sources
+    costs: jax.Array  # (S,) float, objective values (NaN mapped to +inf)
+    aux: Any  # pytree with leading axis S: the objective's per-source cache
+    trials: jax.Array  # (S,) int32, failed improvement attempts since the last improvement
+    best_x: jax.Array  # (D,) float, best source found so far
+    best_cost: jax.Array  # () float, its cost
+    evaluations: jax.Array  # () int32, objective evaluations that the algorithm counts
+
+
+def fitness(costs):
+    """Eq. (4): ``1/(1+f)`` for ``f >= 0``, ``1 + |f|`` for ``f < 0``; 0 for non-finite ``f``."""
+    f = jnp.where(jnp.isfinite(costs), costs, 0.0)
+    fit = jnp.where(f >= 0, 1.0 / (1.0 + f), 1.0 + jnp.abs(f))
+    return jnp.where(jnp.isfinite(costs), fit, 0.0)
+
+
+def roulette(fit, u):
+    """Eq. (5): indices drawn with probability ``fit / sum(fit)`` by inverting the CDF at ``u``.
+
+    Falls back to a uniform choice when no fitness is positive.
+    """
+    n = fit.shape[0]
+    fit = jnp.where(jnp.sum(fit) > 0, fit, jnp.ones_like(fit))
+    cdf = jnp.cumsum(fit)
+    idx = jnp.searchsorted(cdf, u * cdf[-1], side="right")
+    return jnp.minimum(idx, n - 1).astype(jnp.int32)
+
+
+def _clean(costs):
+    return jnp.where(jnp.isnan(costs), jnp.inf, costs)
+
+
+def _track_best(state: ColonyState) -> ColonyState:
+    i = jnp.argmin(state.costs)
+    better = state.costs[i] < state.best_cost
+    return state._replace(
+        best_x=jnp.where(better, state.sources[i], state.best_x),
+        best_cost=jnp.where(better, state.costs[i], state.best_cost),
+    )
+
+
+def init(key, objective, lower, upper, num_sources: int, *, x0=None) -> ColonyState:
+    """Initial colony: ``x0`` if given, else uniform sources in the bounds (Eq. 2).
+
+    Args:
+      key: a JAX PRNG key.
+      objective: an :class:`Objective` or a plain ``f(x (S, D)) -> (S,)``.
+      lower, upper: ``(D,)`` bounds.
+      num_sources: ``S``.
+      x0: optional ``(S, D)`` initial sources (clipped to the bounds).
+    """
+    objective = as_objective(objective)
+    lower = jnp.asarray(lower)
+    upper = jnp.asarray(upper)
+    if x0 is None:
+        u = jax.random.uniform(key, (num_sources, lower.shape[0]), lower.dtype)
+        x0 = lower + (upper - lower) * u  # Eq. (2)
+    x0 = jnp.clip(jnp.asarray(x0, lower.dtype), lower, upper)
+    costs, aux = objective.full(x0)
+    costs = _clean(costs)
+    state = ColonyState(
+        sources=x0, costs=costs, aux=aux,
+        trials=jnp.zeros(x0.shape[0], jnp.int32),
+        best_x=x0[0], best_cost=jnp.asarray(jnp.inf, costs.dtype),
+        evaluations=jnp.asarray(x0.shape[0], jnp.int32),
+    )
+    return _track_best(state)
+
+
+def _neighbour(u, sources, base, lower, upper):
+    """Eq. (3) move from ``sources[base]``: one dimension, partner ``k != base``.
+
+    ``u (3, n)`` are U(0, 1) numbers (one draw per phase is cheaper than several).
+    """
+    s, d = sources.shape
+    dims = jnp.minimum((u[0] * d).astype(jnp.int32), d - 1)
+    # A partner other than the base source: an offset in 1..S-1, modulo S.
+    off = 1 + jnp.minimum((u[1] * (s - 1)).astype(jnp.int32), s - 2)
+    partner = (base + off) % s
+    phi = (2.0 * u[2] - 1.0).astype(sources.dtype)
+    xb = sources[base]
+    xij = jnp.take_along_axis(xb, dims[:, None], 1)[:, 0]
+    xkj = sources[partner, dims]
+    vij = jnp.clip(xij + phi * (xij - xkj), lower[dims], upper[dims])
+    cand = xb.at[jnp.arange(base.shape[0]), dims].set(vij)
+    return cand, dims, partner
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda a: a[idx], tree)
+
+
+def _where(mask, a, b):
+    def sel(x, y):
+        m = mask.reshape(mask.shape + (1,) * (x.ndim - 1))
+        return jnp.where(m, x, y)
+    return jax.tree_util.tree_map(sel, a, b)
+
+
+def employed(state: ColonyState, key, objective, lower, upper) -> ColonyState:
+    """Employed-bee phase: one Eq. (3) move per source, then greedy selection."""
+    objective = as_objective(objective)
+    s = state.sources.shape[0]
+    base = jnp.arange(s)
+    u = jax.random.uniform(key, (3, s), state.sources.dtype)
+    cand, dims, _ = _neighbour(u, state.sources, base, lower, upper)
+    c, aux = objective.partial(cand, dims, state.aux)
+    c = _clean(c)
+    better = c < state.costs
+    state = state._replace(
+        sources=jnp.where(better[:, None], cand, state.sources),
+        costs=jnp.where(better, c, state.costs),
+        aux=_where(better, aux, state.aux),
+        trials=jnp.where(better, 0, state.trials + 1),
+        evaluations=state.evaluations + s,
+    )
+    return _track_best(state)
+
+
+def onlooker(state: ColonyState, key, objective, lower, upper) -> ColonyState:
+    """Onlooker phase: roulette (Eq. 5) on fitness (Eq. 4), Eq. (3) moves, greedy selection."""
+    objective = as_objective(objective)
+    s = state.sources.shape[0]
+    u = jax.random.uniform(key, (4, s), state.sources.dtype)
+    choice = roulette(fitness(state.costs), u[3])
+    cand, dims, _ = _neighbour(u[:3], state.sources, choice, lower, upper)
+    c, aux = objective.partial(cand, dims, _take(state.aux, choice))
+    c = _clean(c)
+    # Best candidate per chosen source (ties: lowest onlooker index).
+    group_min = jax.ops.segment_min(c, choice, num_segments=s)
+    is_min = c == group_min[choice]
+    winner = jax.ops.segment_min(jnp.where(is_min, jnp.arange(s), s), choice, num_segments=s)
+    has = winner < s
+    w = jnp.minimum(winner, s - 1)
+    better = has & (group_min < state.costs)
+    tries = jax.ops.segment_sum(jnp.ones(s, jnp.int32), choice, num_segments=s)
+    state = state._replace(
+        sources=jnp.where(better[:, None], cand[w], state.sources),
+        costs=jnp.where(better, group_min, state.costs),
+        aux=_where(better, _take(aux, w), state.aux),
+        trials=jnp.where(better, 0, state.trials + tries),
+        evaluations=state.evaluations + s,
+    )
+    return _track_best(state)
+
+
+def scout(state: ColonyState, key, objective, lower, upper, limit, sampler=None) -> ColonyState:
+    """Scout phase (Eq. 6): abandon the most-tried source once its trials exceed ``limit``.
+
+    Args:
+      sampler: optional ``sampler(key) -> (D,)`` for the replacement source; default uniform
+        in the bounds, Eq. (6).
+    """
+    objective = as_objective(objective)
+    i = jnp.argmax(state.trials)
+    fire = state.trials[i] > limit
+    if sampler is None:
+        u = jax.random.uniform(key, lower.shape, lower.dtype)
+        new = lower + (upper - lower) * u  # Eq. (6)
+    else:
+        new = jnp.clip(sampler(key), lower, upper)
+    c, aux = objective.full(new[None])
+    c = _clean(c)
+    mask = (jnp.arange(state.sources.shape[0]) == i) & fire
+    state = state._replace(
+        sources=jnp.where(mask[:, None], new[None], state.sources),
+        costs=jnp.where(mask, c[0], state.costs),
+        aux=_where(mask, jax.tree_util.tree_map(
+            lambda a, b: jnp.broadcast_to(a, b.shape), aux, state.aux), state.aux),
+        trials=jnp.where(mask, 0, state.trials),
+        evaluations=state.evaluations + fire.astype(jnp.int32),
+    )
+    return _track_best(state)
+
+
+def step(state: ColonyState, key, objective, lower, upper, limit, sampler=None) -> ColonyState:
+    """One ABC iteration: employed, onlooker, scout."""
+    ke, ko, ks = jax.random.split(key, 3)
+    state = employed(state, ke, objective, lower, upper)
+    state = onlooker(state, ko, objective, lower, upper)
+    return scout(state, ks, objective, lower, upper, limit, sampler)
+
+
+def run(state: ColonyState, key, objective, lower, upper, *, iterations: int, limit,
+        sampler=None):
+    """Runs ``iterations`` ABC steps with one ``lax.scan``.
+
+    Returns:
+      ``(final_state, history)`` where ``history (iterations,)`` is the best cost after each
+      iteration.
+    """
+    objective = as_objective(objective)
+    lower = jnp.asarray(lower)
+    upper = jnp.asarray(upper)
+
+    def body(st, k):
+        st = step(st, k, objective, lower, upper, limit, sampler)
+        return st, st.best_cost
+
+    return jax.lax.scan(body, state, jax.random.split(key, iterations))
+
+
+class MinimizeResult(NamedTuple):
+    x: jax.Array  # (D,) best source
+    cost: jax.Array  # () its cost
+    history: jax.Array  # (iterations,) best cost per iteration
+    evaluations: jax.Array  # () int32
+    state: ColonyState
+
+
+def minimize(objective, lower, upper, key, *, num_sources: int = 32, iterations: int = 200,
+             limit=None, x0=None, sampler=None) -> MinimizeResult:
+    """Minimises any objective over a box with the traditional ABC.
+
+    Args:
+      objective: ``f(x (S, D)) -> (S,)`` (vectorised over sources) or an :class:`Objective`.
+      lower, upper: ``(D,)`` bounds.
+      key: a JAX PRNG key.
+      num_sources: colony size ``S`` (employed bees = onlookers = sources).
+      iterations: number of ABC cycles.
+      limit: trials before a source is abandoned; default ``S * D / 2``.
+      x0: optional ``(S, D)`` initial sources; default Eq. (2).
+      sampler: optional scout sampler ``sampler(key) -> (D,)``.
+
+    Returns:
+      A :class:`MinimizeResult`.
+
+    Examples:
+      >>> import jax, jax.numpy as jnp
+      >>> from jaxabc import colony
+      >>> sphere = lambda x: jnp.sum((x - 1.0) ** 2, -1)
+      >>> r = jax.jit(lambda k: colony.minimize(sphere, -5 * jnp.ones(3), 5 * jnp.ones(3), k,
+      ...                                       iterations=300))(jax.random.key(0))
+      >>> bool(r.cost < 1e-3)
+      True
+    """
+    lower = jnp.asarray(lower, jnp.result_type(float))
+    upper = jnp.asarray(upper, jnp.result_type(float))
+    if lower.ndim != 1 or lower.shape != upper.shape:
+        raise ValueError(f"lower/upper: expected equal (D,) shapes, got {lower.shape}, "
+                         f"{upper.shape}")
+    if num_sources < 2:
+        raise ValueError(f"num_sources: need at least 2 sources, got {num_sources}")
+    if limit is None:
+        limit = num_sources * lower.shape[0] // 2
+    ki, kr = jax.random.split(key)
+    state = init(ki, objective, lower, upper, num_sources, x0=x0)
+    state, hist = run(state, kr, objective, lower, upper, iterations=iterations, limit=limit,
+                      sampler=sampler)
+    return MinimizeResult(state.best_x, state.best_cost, hist, state.evaluations, state)

@@ -1,0 +1,186 @@
+"""Jittable 8-connected grid search, used to seed the colony with a route through corridors.
+
+The distance field is computed by synchronous Bellman-Ford relaxation (a ``while_loop`` that
+stops when nothing changes), which vectorises over scenes; diagonal moves may not cut the
+corner of a blocked cell (the MovingAI convention).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+_MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+
+
+def _cell_of(p, height, width):
+    c = jnp.clip(jnp.floor(p[0]).astype(jnp.int32), 0, width - 1)
+    r = jnp.clip(height - 1 - jnp.floor(p[1]).astype(jnp.int32), 0, height - 1)
+    return r, c
+
+
+def _move_ok(free):
+    """``(8, H, W)``: may one move from each cell in each direction?"""
+    h, w = free.shape
+    fp = jnp.pad(free, 1, constant_values=False)
+
+    def at(dr, dc):
+        return fp[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
+
+    oks = []
+    for dr, dc in _MOVES:
+        ok = free & at(dr, dc)
+        if dr and dc:
+            ok = ok & at(dr, 0) & at(0, dc)
+        oks.append(ok)
+    return jnp.stack(oks)
+
+
+def distance_field(grid, goal_rc):
+    """8-connected, no-corner-cutting distance from every cell to ``goal_rc``.
+
+    Args:
+      grid: ``(H, W)`` bool, True = blocked.
+      goal_rc: ``(row, col)`` of the goal cell.
+
+    Returns:
+      ``(H, W)`` float32 path lengths in cells (``inf`` where unreachable or blocked).
+    """
+    h, w = grid.shape
+    free = ~grid
+    ok = _move_ok(free)
+    steps = jnp.array([math.hypot(dr, dc) for dr, dc in _MOVES], jnp.float32)
+    d0 = jnp.full((h, w), jnp.inf, jnp.float32).at[goal_rc].set(0.0)
+    d0 = jnp.where(free, d0, jnp.inf)
+
+    def relax(d):
+        dp = jnp.pad(d, 1, constant_values=jnp.inf)
+        best = d
+        for m, (dr, dc) in enumerate(_MOVES):
+            nb = dp[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
+            best = jnp.minimum(best, jnp.where(ok[m], nb + steps[m], jnp.inf))
+        return best
+
+    def cond(c):
+        return c[1]
+
+    def body(c):
+        d, _ = c
+        n = relax(d)
+        return n, jnp.any(n < d)
+
+    d, _ = jax.lax.while_loop(cond, body, (d0, jnp.asarray(True)))
+    return d
+
+
+def grid_route(grid, start, goal, max_steps: int):
+    """Cells of a shortest 8-connected route from the start's cell to the goal's cell.
+
+    Args:
+      grid: ``(H, W)`` bool.
+      start, goal: ``(2,)`` world points.
+      max_steps: length of the returned route (static); the route is padded with the goal
+        cell once it arrives.
+
+    Returns:
+      ``(points (max_steps + 1, 2), length, reachable)``: the route as world points (cell
+      centres, the first replaced by ``start`` and every point at the goal cell by ``goal``),
+      its grid length, and whether the goal is reachable at all.
+    """
+    h, w = grid.shape
+    goal_rc = _cell_of(goal, h, w)
+    d = distance_field(grid, goal_rc)
+    ok = _move_ok(~grid)
+    steps = jnp.array([math.hypot(dr, dc) for dr, dc in _MOVES], jnp.float32)
+    moves = jnp.array(_MOVES, jnp.int32)
+    dp = jnp.pad(d, 1, constant_values=jnp.inf)
+    start_rc = jnp.stack(_cell_of(start, h, w))
+    reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
+
+    def body(rc, _):
+        r, c = rc[0], rc[1]
+        nb = dp[1 + r + moves[:, 0], 1 + c + moves[:, 1]]
+        val = jnp.where(ok[:, r, c], nb + steps, jnp.inf)
+        m = jnp.argmin(val)
+        at_goal = (r == goal_rc[0]) & (c == goal_rc[1])
+        move = jnp.isfinite(val[m]) & ~at_goal
+        nxt = jnp.where(move, rc + moves[m], rc)
+        return nxt, nxt
+
+    _, cells = jax.lax.scan(body, start_rc, None, length=max_steps)
+    cells = jnp.concatenate([start_rc[None], cells], 0)
+    centres = jnp.stack([cells[:, 1] + 0.5, h - cells[:, 0] - 0.5], -1).astype(jnp.float32)
+    at_goal = (cells[:, 0] == goal_rc[0]) & (cells[:, 1] == goal_rc[1])
+    pts = jnp.where(at_goal[:, None], goal[None], centres)
+    pts = pts.at[0].set(jnp.where(at_goal[0], goal, start))
+    return pts, d[start_rc[0], start_rc[1]], reachable
+
+
+def resample(points, n: int):
+    """``n`` points equally spaced by arc length strictly inside a polyline ``(M, 2)``."""
+    seg = jnp.sqrt(jnp.sum(jnp.diff(points, axis=0) ** 2, -1))
+    cum = jnp.concatenate([jnp.zeros(1, seg.dtype), jnp.cumsum(seg)])
+    total = cum[-1]
+    s = total * (jnp.arange(1, n + 1, dtype=seg.dtype) / (n + 1))
+    i = jnp.clip(jnp.searchsorted(cum, s, side="right") - 1, 0, seg.shape[0] - 1)
+    t = jnp.where(seg[i] > 0, (s - cum[i]) / jnp.where(seg[i] > 0, seg[i], 1.0), 0.0)
+    return points[i] + t[:, None] * (points[i + 1] - points[i])
+
+
+def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: int = 64):
+    """Shortcuts a grid route into ``num_points`` interior waypoints (greedy line of sight).
+
+    From the current anchor, the next anchor is the furthest route point within ``window``
+    steps whose chord passes ``is_clear`` (tested at ``samples`` points); when the goal is
+    reached with anchors to spare, the longest edges are split at their midpoints so that
+    exactly ``num_points`` interior waypoints come out. Routes needing more anchors than
+    ``num_points`` end with an unchecked chord to the goal (the colony then has to repair it).
+
+    Args:
+      route: ``(L, 2)`` route points from start to goal (padded with the goal).
+      is_clear: ``is_clear(points (..., 2)) -> (...) bool``.
+      num_points: ``K``.
+
+    Returns:
+      ``(K, 2)`` waypoints.
+    """
+    n = route.shape[0]
+    goal = route[-1]
+    t = (jnp.arange(samples, dtype=route.dtype) + 0.5) / samples
+    offs = jnp.arange(1, window + 1)
+
+    def advance(a, _):
+        j = jnp.minimum(a + offs, n - 1)
+        p, q = route[a], route[j]
+        pts = p[None, None] + t[None, :, None] * (q - p[None])[:, None]
+        ok = jnp.all(is_clear(pts), -1) | (offs == 1)
+        nxt = jnp.max(jnp.where(ok, j, a + 1))
+        nxt = jnp.minimum(nxt, n - 1)
+        return nxt, nxt
+
+    _, idx = jax.lax.scan(advance, jnp.asarray(0), None, length=num_points)
+    pts = route[idx]  # (K, 2); once the goal is reached the rest repeat it
+    done = jnp.all(pts == goal[None], -1)
+    count = jnp.argmax(done) if num_points else 0
+    count = jnp.where(jnp.any(done), count, num_points)  # interior anchors in use
+
+    poly = jnp.concatenate([route[:1], pts, goal[None]], 0)  # (K + 2, 2)
+    valid = jnp.arange(num_points + 2) <= count + 1  # start, anchors, goal at index count+1
+    poly = jnp.where(valid[:, None], poly, goal[None])
+
+    def split(carry, _):
+        poly, count = carry
+        seg = jnp.sqrt(jnp.sum(jnp.diff(poly, axis=0) ** 2, -1))
+        seg = jnp.where(jnp.arange(num_points + 1) <= count, seg, -1.0)
+        i = jnp.argmax(seg)
+        mid = 0.5 * (poly[i] + poly[i + 1])
+        k = jnp.arange(num_points + 2)
+        shifted = jnp.concatenate([poly[:1], poly[:-1]], 0)
+        new = jnp.where((k <= i)[:, None], poly, jnp.where((k == i + 1)[:, None], mid, shifted))
+        grow = count < num_points
+        return (jnp.where(grow, new, poly), count + grow.astype(count.dtype)), None
+
+    (poly, _), _ = jax.lax.scan(split, (poly, count), None, length=num_points)
+    return poly[1:-1]

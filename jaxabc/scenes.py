@@ -1,0 +1,185 @@
+"""Built-in scenes: four 20x20 maps in the spirit of the paper's Figs. 18-21, and random maps."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from jaxabc import gridsearch
+from jaxabc.scene import DEFAULT_MARGIN, Scene, stack_scenes
+
+# '#' = blocked. Start top-left cell, goal bottom-right cell, as in the paper's figures.
+_PAPER = (
+    """
+    ....................
+    ....................
+    ..##.....###........
+    ..##.....###....##..
+    .........###....##..
+    ....##..........##..
+    ....##.....##.......
+    ....##.....##...###.
+    ...........##...###.
+    ..###...............
+    ..###.....####......
+    ..###.....####..##..
+    ..........####..##..
+    ....##..........##..
+    .##.##...##.........
+    .##......##...###...
+    .##...........###...
+    .......###..........
+    .......###.......#..
+    ....................
+    """,
+    """
+    ......#.............
+    ......#......##.....
+    .##...#......##.....
+    .##.......#.........
+    ......###.#...###...
+    ......###.#...###...
+    ..#.............#...
+    ..#...##...##.......
+    ..#...##...##...##..
+    ..........#.....##..
+    .####.....#.........
+    ..........#...###...
+    ....##...........#..
+    ....##..###......#..
+    ........###...#.....
+    .##...........#..##.
+    .##...##..##.....##.
+    ......##..##........
+    ..............#.....
+    ..............#.....
+    """,
+    """
+    ....................
+    .###....##....###...
+    .###....##....###...
+    ............#.......
+    ....###.....#...##..
+    ....###.....#...##..
+    .#.......##.........
+    .#..##...##...###...
+    .#..##........###...
+    ..........##........
+    ..###.....##...##...
+    ..###..#.......##...
+    .......#..###.......
+    .##....#..###...##..
+    .##.............##..
+    ......###...#.......
+    ......###...#..###..
+    ..#.........#..###..
+    ..#.................
+    ....................
+    """,
+    """
+    ...#................
+    ...#....###.........
+    ...#....###...##....
+    .............###....
+    .##....##.......#...
+    .##....##...#...#...
+    .......##...#.......
+    ...###......#..###..
+    ...###..##.........#
+    ........##...##....#
+    .#...........##.....
+    .#..###...#.........
+    .#..###...#...###...
+    ..........#...###...
+    ...##.............#.
+    ...##...####......#.
+    ........####..#.....
+    .##...........#..##.
+    .##....#.........##.
+    .......#............
+    """,
+)
+
+
+def _parse(art: str) -> np.ndarray:
+    rows = [r.strip() for r in art.strip().splitlines()]
+    return np.array([[ch == "#" for ch in r] for r in rows], bool)
+
+
+def paper_grid(i: int) -> np.ndarray:
+    """The ``(20, 20)`` occupancy grid of built-in environment ``i`` (1..4)."""
+    if not isinstance(i, int) or not 1 <= i <= len(_PAPER):
+        raise ValueError(f"i: built-in environments are numbered 1..{len(_PAPER)}, got {i!r}")
+    return _parse(_PAPER[i - 1])
+
+
+def paper(i: int, *, margin: float = DEFAULT_MARGIN) -> Scene:
+    """Built-in 20x20 environment ``i`` (1..4): scattered block obstacles, start in the top-left
+    cell ``(0.5, 19.5)``, goal in the bottom-right cell ``(19.5, 0.5)`` (like Figs. 18-21).
+
+    Examples:
+      >>> import jaxabc
+      >>> jaxabc.scenes.paper(1).shape
+      (20, 20)
+    """
+    g = paper_grid(i)
+    h, w = g.shape
+    return Scene.from_grid(g, start=(0.5, h - 0.5), goal=(w - 0.5, 0.5), margin=margin)
+
+
+_distance = jax.jit(gridsearch.distance_field)
+
+
+def random(key, shape=(20, 20), density: float = 0.2, *, margin: float = DEFAULT_MARGIN,
+           start=None, goal=None, max_tries: int = 200) -> Scene:
+    """A random map with independently blocked cells that is guaranteed solvable.
+
+    Each cell is blocked with probability ``density``; the start and goal cells are kept free
+    and maps whose goal cannot be reached from the start (8-connected, no corner cutting) are
+    redrawn (with ``jax.random.fold_in(key, attempt)``), so the result is deterministic in
+    ``key``.
+
+    Args:
+      key: a JAX PRNG key.
+      shape: ``(H, W)``.
+      density: probability that a cell is blocked, in ``[0, 1)``.
+      start, goal: world points; default the top-left and bottom-right cell centres.
+
+    Raises:
+      ValueError: bad arguments; RuntimeError if no solvable map was found in ``max_tries``.
+    """
+    h, w = shape
+    if not 0 <= density < 1:
+        raise ValueError(f"density: must be in [0, 1), got {density!r}")
+    start = (0.5, h - 0.5) if start is None else tuple(start)
+    goal = (w - 0.5, 0.5) if goal is None else tuple(goal)
+
+    def cell(p):
+        return h - 1 - min(int(p[1]), h - 1), min(int(p[0]), w - 1)
+
+    for attempt in range(max_tries):
+        k = jax.random.fold_in(key, attempt)
+        g = np.array(jax.random.bernoulli(k, density, (h, w)))
+        g[cell(start)] = False
+        g[cell(goal)] = False
+        d = np.asarray(_distance(g, cell(goal)))
+        if np.isfinite(d[cell(start)]):
+            return Scene.from_grid(g, start, goal, margin=margin)
+    raise RuntimeError(f"no solvable {shape} map at density {density} in {max_tries} tries")
+
+
+def random_batch(key, n: int, shape=(20, 20), density=(0.1, 0.3), **kwargs) -> Scene:
+    """``n`` solvable random scenes stacked into a batch.
+
+    Args:
+      density: a number, or a ``(low, high)`` range drawn uniformly per scene.
+    """
+    kd, ks = jax.random.split(key)
+    keys = jax.random.split(ks, n)
+    if np.ndim(density) == 0:
+        dens = np.full(n, float(density))
+    else:
+        lo, hi = density
+        dens = np.asarray(jax.random.uniform(kd, (n,), minval=lo, maxval=hi))
+    return stack_scenes([random(k, shape, float(d), **kwargs)
+                         for k, d in zip(keys, dens, strict=True)])

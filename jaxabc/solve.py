@@ -1,0 +1,296 @@
+"""``solve``: plan one scene (or a batch with ``vmap``) with the bee colony, smooth, certify."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxabc import clearance, colony, gridsearch, smooth
+from jaxabc.cost import (
+    CostParams,
+    path_length,
+    polygon,
+    sdf_corners,
+    sdf_lookup,
+    segment_costs,
+)
+from jaxabc.scene import Scene
+
+VARIANTS = ("abc",)
+INITS = ("grid", "uniform", "line")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Planner settings: a frozen, hashable dataclass (a static argument of the jitted solve).
+
+    Attributes:
+      num_sources: colony size ``S`` (= employed bees = onlooker bees).
+      waypoints: ``K``, intermediate waypoints of the path (search dimension ``2K``).
+      iterations: ABC cycles.
+      limit: trials before a source is abandoned to a scout; ``None`` = ``S * 2K / 2``.
+      smooth: ``"bspline"`` (collision-safe uniform B-spline, the paper's Advanced_sprcv),
+        ``"bezier"`` (quadratic Bezier corners) or ``"none"`` (the waypoint polygon).
+      bspline_order: B-spline order ``k`` (MATLAB spcrv's default is 4).
+      smooth_samples: points per B-spline span or per Bezier corner.
+      smooth_spread: initial corner spread in ``[0, 0.5]`` (how much of each edge a corner
+        may round off).
+      smooth_rounds: collision-check rounds of the smoother; 0 = unchecked smoothing.
+      penalty_weight, penalty_buffer, penalty_samples: the obstacle penalty of the cost
+        (:mod:`jaxabc.cost`).
+      init: ``"grid"`` (default: sources scattered around a shortest 8-connected grid route),
+        ``"uniform"`` (the paper's Eq. 2) or ``"line"`` (around the straight start-goal line).
+      init_noise: standard deviation (cells) of the largest scatter around the initial route.
+      variant: ``"abc"``, the paper's traditional colony.
+    """
+
+    num_sources: int = 32
+    waypoints: int = 12
+    iterations: int = 200
+    limit: int | None = None
+    smooth: str = "bspline"
+    bspline_order: int = 4
+    smooth_samples: int = 8
+    smooth_spread: float = 0.5
+    smooth_rounds: int = 4
+    penalty_weight: float = 100.0
+    penalty_buffer: float = 0.05
+    penalty_samples: int = 16
+    init: str = "grid"
+    init_noise: float = 0.5
+    variant: str = "abc"
+
+    def __post_init__(self):
+        def pos_int(name, lo=1):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+                raise ValueError(f"Config.{name}: expected an integer >= {lo}, got {v!r}")
+
+        pos_int("num_sources", 2)
+        pos_int("waypoints", 1)
+        pos_int("iterations", 1)
+        pos_int("bspline_order", 2)
+        pos_int("smooth_samples", 1)
+        pos_int("penalty_samples", 1)
+        pos_int("smooth_rounds", 0)
+        if self.limit is not None:
+            pos_int("limit", 0)
+        if self.smooth not in smooth.MODES:
+            raise ValueError(f"Config.smooth: {self.smooth!r} is not one of {smooth.MODES}")
+        if self.init not in INITS:
+            raise ValueError(f"Config.init: {self.init!r} is not one of {INITS}")
+        if self.variant not in VARIANTS:
+            raise ValueError(f"Config.variant: {self.variant!r} is not one of {VARIANTS}")
+        if not 0.0 <= self.smooth_spread <= 0.5:
+            raise ValueError(f"Config.smooth_spread: must be in [0, 0.5], got "
+                             f"{self.smooth_spread!r}")
+        for name in ("penalty_weight", "penalty_buffer", "init_noise"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"Config.{name}: expected a finite number >= 0, got {v!r}")
+
+    @property
+    def cost_params(self) -> CostParams:
+        return CostParams(float(self.penalty_weight), float(self.penalty_buffer),
+                          self.penalty_samples)
+
+    @property
+    def dim(self) -> int:
+        return 2 * self.waypoints
+
+    @property
+    def abandon_limit(self) -> int:
+        return self.limit if self.limit is not None else self.num_sources * self.dim // 2
+
+    def replace(self, **kwargs) -> Config:
+        return dataclasses.replace(self, **kwargs)
+
+
+class Result(NamedTuple):
+    """What :func:`solve` returns (a pytree; batched results carry a leading axis)."""
+
+    waypoints: jax.Array  # (K + 2, 2) the optimised polygon, start and goal included
+    path: jax.Array  # (M, 2) the final path (smoothed when smoothing is on), start to goal
+    length: jax.Array  # () length of `path`
+    feasible: jax.Array  # () bool: `path` certified to keep `margin` from every blocked cell
+    clearance: jax.Array  # () certified lower bound on the clearance of `path` (capped 1.5)
+    cost: jax.Array  # () colony cost of `waypoints` (length + obstacle penalty)
+    history: jax.Array  # (iterations,) best cost after each iteration
+    evaluations: jax.Array  # () int32, cost evaluations the colony counted
+    grid_length: jax.Array  # () 8-connected grid route length cell-to-cell (inf: unreachable)
+
+
+_TRACES = {"solve": 0}
+# Candidate polygons that get the (exact, comparatively costly) clearance certification.
+CERTIFY = 4
+
+
+def _path_objective(scene: Scene, cfg: Config) -> colony.Objective:
+    """Path cost with incremental re-evaluation: moving waypoint j changes two segments."""
+    params = cfg.cost_params
+    k = cfg.waypoints
+    corners = sdf_corners(scene.sdf)
+
+    def full(x):
+        poly = polygon(x.reshape(x.shape[0], k, 2), scene)
+        seg = segment_costs(poly[:, :-1], poly[:, 1:], scene, params, corners)  # (S, K + 1)
+        return jnp.sum(seg, -1), seg
+
+    def partial(x, dims, seg):
+        s = x.shape[0]
+        poly = polygon(x.reshape(s, k, 2), scene)
+        v = dims // 2 + 1  # polygon vertex that moved
+        rows = jnp.arange(s)
+        prev, here, nxt = poly[rows, v - 1], poly[rows, v], poly[rows, v + 1]
+        c = segment_costs(jnp.stack([prev, here], 1), jnp.stack([here, nxt], 1), scene, params,
+                          corners)
+        seg = seg.at[rows, v - 1].set(c[:, 0]).at[rows, v].set(c[:, 1])
+        return jnp.sum(seg, -1), seg
+
+    return colony.Objective(full, partial)
+
+
+def _initial_sources(key, scene: Scene, cfg: Config, lower, upper):
+    h, w = scene.shape
+    s, k = cfg.num_sources, cfg.waypoints
+    if cfg.init == "uniform":
+        u = jax.random.uniform(key, (s, 2 * k))
+        x0 = lower + (upper - lower) * u
+        return x0, jnp.asarray(jnp.inf), x0[0]
+    line = jnp.linspace(scene.start, scene.goal, k + 2)[1:-1]
+    if cfg.init == "grid":
+        route, glen, ok = gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
+        thresh = scene.margin + cfg.penalty_buffer
+
+        def is_clear(p):
+            return sdf_lookup(p, scene.sdf, h) >= thresh
+
+        base = jnp.where(ok, gridsearch.string_pull(route, is_clear, k), line)
+    else:
+        base, glen = line, jnp.asarray(jnp.inf)
+    if cfg.init == "grid":
+        glen = jnp.where(ok, glen, jnp.inf)
+    sigma = cfg.init_noise * jnp.arange(s) / max(s - 1, 1)
+    noise = jax.random.normal(key, (s, k, 2)) * sigma[:, None, None]
+    x0 = (base[None] + noise).reshape(s, 2 * k)
+    return jnp.clip(x0, lower, upper), glen, jnp.clip(base.reshape(-1), lower, upper)
+
+
+def _certify_points(shape) -> int:
+    """Points added for certification: pieces stay <= 1 cell for paths up to 3 (H + W) long;
+    longer paths are reported infeasible (conservatively) rather than checked less densely."""
+    return 3 * (shape[0] + shape[1])
+
+
+def _solve(scene: Scene, key, cfg: Config) -> Result:
+    _TRACES["solve"] += 1
+    h, w = scene.shape
+    k = cfg.waypoints
+    lo = jnp.tile(jnp.stack([scene.margin, scene.margin]), k)
+    hi = jnp.tile(jnp.stack([w - scene.margin, h - scene.margin]), k)
+    objective = _path_objective(scene, cfg)
+    k_init, k_run = jax.random.split(key)
+    x0, glen, seed = _initial_sources(k_init, scene, cfg, lo, hi)
+    state = colony.init(k_init, objective, lo, hi, cfg.num_sources, x0=x0)
+    state, history = colony.run(state, k_run, objective, lo, hi, iterations=cfg.iterations,
+                                limit=cfg.abandon_limit)
+
+    # Of the CERTIFY cheapest sources (the best ever seen among them) and the initial seed,
+    # take the cheapest whose polygon is certified clear; if none is, the cheapest, which
+    # will be reported infeasible.
+    padded = clearance.pad_blocked(scene.grid)
+    cand = jnp.concatenate([state.best_x[None], state.sources], 0)
+    costs = jnp.concatenate([state.best_cost[None], state.costs], 0)
+    top = jnp.argsort(costs)[:CERTIFY]
+    seed_cost = objective.full(seed[None])[0]
+    cand = jnp.concatenate([cand[top], seed[None]], 0)
+    costs = jnp.concatenate([costs[top], colony._clean(seed_cost)], 0)
+    polys = polygon(cand.reshape(-1, k, 2), scene)
+    extra = _certify_points(scene.shape)
+    poly_clear = clearance.certify(polys, padded, h, w, extra)
+    ok = (poly_clear >= scene.margin) & (poly_clear > 0)
+    pick = jnp.argmin(jnp.where(ok, costs, jnp.inf))
+    pick = jnp.where(jnp.any(ok), pick, jnp.argmin(costs))
+    poly = polys[pick]
+
+    path, _ = smooth.safe_smooth(
+        poly, padded, h, w, scene.margin, cfg.smooth, spread=cfg.smooth_spread,
+        rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)
+    clear = clearance.certify(path, padded, h, w, extra)
+    feasible = (clear >= scene.margin) & (clear > 0)
+    return Result(
+        waypoints=poly, path=path, length=path_length(path), feasible=feasible,
+        clearance=clear, cost=costs[pick], history=history,
+        evaluations=state.evaluations, grid_length=glen,
+    )
+
+
+_solve_jit = jax.jit(_solve, static_argnums=2)
+
+
+def _check_scene(scene):
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene: expected a jaxabc.Scene (use Scene.from_grid), got "
+                        f"{type(scene).__name__}")
+
+
+def solve(scene: Scene, *, key=None, config: Config | None = None) -> Result:
+    """Plans a short, smooth, collision-checked path for one scene (jit-compiled, vmappable).
+
+    Args:
+      scene: an unbatched :class:`Scene` (``vmap`` over a stacked batch for many).
+      key: a JAX PRNG key; default ``jax.random.key(0)``.
+      config: a :class:`Config`; default ``Config()``.
+
+    Returns:
+      A :class:`Result`. ``result.feasible`` is True only if ``result.path`` was certified
+      to keep ``scene.margin`` from every blocked cell and the map border.
+
+    Examples:
+      >>> import jaxabc
+      >>> r = jaxabc.solve(jaxabc.scenes.paper(1), config=jaxabc.Config(iterations=20))
+      >>> r.path.shape[-1], bool(r.feasible)
+      (2, True)
+    """
+    _check_scene(scene)
+    if scene.grid.ndim != 2:
+        raise ValueError(f"scene: expected one scene with a (H, W) grid, got grid shape "
+                         f"{scene.grid.shape}; use jax.vmap or solve_batch for batches")
+    config = Config() if config is None else config
+    if not isinstance(config, Config):
+        raise TypeError(f"config: expected a jaxabc.Config, got {type(config).__name__}")
+    key = jax.random.key(0) if key is None else key
+    return _solve_jit(scene, key, config)
+
+
+def _solve_batch(scenes, keys, config):
+    return jax.vmap(lambda s, k: _solve(s, k, config))(scenes, keys)
+
+
+_solve_batch_jit = jax.jit(_solve_batch, static_argnums=2)
+
+
+def solve_batch(scenes: Scene, keys=None, config: Config | None = None) -> Result:
+    """Solves a stacked batch of scenes (leading axis ``B``), one key per scene.
+
+    Args:
+      scenes: a batched :class:`Scene` (``stack_scenes``).
+      keys: ``(B,)`` keys; default ``jax.random.split(jax.random.key(0), B)``.
+      config: a :class:`Config`.
+
+    Returns:
+      A batched :class:`Result`; element ``b`` equals ``solve(scenes[b], key=keys[b])``.
+    """
+    _check_scene(scenes)
+    if scenes.grid.ndim != 3:
+        raise ValueError(f"scenes: expected a batch with grid shape (B, H, W), got "
+                         f"{scenes.grid.shape}; use jaxabc.stack_scenes")
+    b = scenes.grid.shape[0]
+    config = Config() if config is None else config
+    if keys is None:
+        keys = jax.random.split(jax.random.key(0), b)
+    return _solve_batch_jit(scenes, keys, config)

@@ -1,0 +1,547 @@
+"""Independent reference implementations used to check the path planner.
+
+Everything here uses only numpy, scipy and the standard library, and deliberately does not
+import ``jaxabc``: these functions are the yardstick the library is measured against.
+
+Conventions:
+    ``grid`` is a numpy bool array of shape ``(H, W)`` indexed ``grid[row, col]``, True means
+    blocked, row 0 is the top (north). World coordinates are ``x`` east and ``y`` north in cell
+    units: cell ``(r, c)`` covers ``x in [c, c + 1]``, ``y in [H - r - 1, H - r]``. Everything
+    outside the map ``[0, W] x [0, H]`` counts as blocked.
+"""
+
+from __future__ import annotations
+
+import functools
+import heapq
+import math
+
+import numpy as np
+
+SQRT2 = math.sqrt(2.0)
+
+# Elements per broadcast block (pairs x boxes); keeps temporaries at a few tens of MB.
+_BLOCK = 1 << 21
+
+
+# --------------------------------------------------------------------------------------------
+# Coordinates
+# --------------------------------------------------------------------------------------------
+
+
+def cell_centre(grid_shape, r, c):
+    """World coordinates ``(x, y)`` of the centre of cell ``(r, c)``.
+
+    Args:
+        grid_shape: ``(H, W)``.
+        r: row index (0 = north).
+        c: column index (0 = west).
+
+    Returns:
+        ``(c + 0.5, H - r - 0.5)`` as floats.
+    """
+    h = grid_shape[0]
+    return float(c) + 0.5, float(h - r) - 0.5
+
+
+def xy_to_cell(grid_shape, x, y):
+    """Cell ``(r, c)`` that contains the world point ``(x, y)``.
+
+    Points on a shared cell edge go to the cell east / south of it (floor convention); the far
+    map edges ``x == W`` and ``y == 0`` are clamped into the last column / row. No bounds check
+    is made otherwise, so points outside the map give indices outside ``[0, H) x [0, W)``.
+
+    Args:
+        grid_shape: ``(H, W)``.
+        x: east coordinate.
+        y: north coordinate.
+
+    Returns:
+        ``(r, c)`` as ints.
+    """
+    h, w = grid_shape
+    c = int(math.floor(x))
+    r = h - 1 - int(math.floor(y))
+    if c == w and x == w:
+        c = w - 1
+    if r == h and y == 0:
+        r = h - 1
+    return r, c
+
+
+def _blocked_boxes(grid):
+    """Closed boxes ``[x0, x1, y0, y1]`` of the blocked cells, shape ``(B, 4)`` float64."""
+    grid = np.asarray(grid, dtype=bool)
+    h = grid.shape[0]
+    rows, cols = np.nonzero(grid)
+    x0 = cols.astype(np.float64)
+    y0 = (h - 1 - rows).astype(np.float64)
+    return np.stack([x0, x0 + 1.0, y0, y0 + 1.0], axis=1)
+
+
+def _check_grid(grid):
+    grid = np.asarray(grid)
+    if grid.ndim != 2 or grid.dtype != bool:
+        raise ValueError(f"grid must be a 2-D bool array, got shape {grid.shape} {grid.dtype}")
+    return grid
+
+
+# --------------------------------------------------------------------------------------------
+# Octile Dijkstra (MovingAI convention)
+# --------------------------------------------------------------------------------------------
+
+
+def octile_dijkstra(grid, start_rc, goal_rc):
+    """8-connected shortest path length between two cell centres, without corner cutting.
+
+    Orthogonal steps cost 1, diagonal steps cost sqrt(2); a diagonal step is allowed only when
+    both orthogonally adjacent cells are free (the MovingAI benchmark convention).
+
+    Args:
+        grid: ``(H, W)`` bool, True = blocked.
+        start_rc: ``(r, c)`` of the start cell.
+        goal_rc: ``(r, c)`` of the goal cell.
+
+    Returns:
+        The path length, or ``math.inf`` when the goal cannot be reached (including a blocked
+        start or goal).
+    """
+    grid = _check_grid(grid)
+    h, w = grid.shape
+    start = (int(start_rc[0]), int(start_rc[1]))
+    goal = (int(goal_rc[0]), int(goal_rc[1]))
+    for name, (r, c) in (("start_rc", start), ("goal_rc", goal)):
+        if not (0 <= r < h and 0 <= c < w):
+            raise ValueError(f"{name}={(r, c)} is outside the grid of shape {(h, w)}")
+    if grid[start] or grid[goal]:
+        return math.inf
+
+    def free(r, c):
+        return 0 <= r < h and 0 <= c < w and not grid[r, c]
+
+    moves = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
+    dist = {start: 0.0}
+    heap = [(0.0, start)]
+    done = set()
+    while heap:
+        d, (r, c) = heapq.heappop(heap)
+        if (r, c) in done:
+            continue
+        if (r, c) == goal:
+            return d
+        done.add((r, c))
+        for dr, dc in moves:
+            nr, nc = r + dr, c + dc
+            if not free(nr, nc):
+                continue
+            if dr != 0 and dc != 0:
+                if not (free(r + dr, c) and free(r, c + dc)):
+                    continue
+                step = SQRT2
+            else:
+                step = 1.0
+            nd = d + step
+            if nd < dist.get((nr, nc), math.inf):
+                dist[(nr, nc)] = nd
+                heapq.heappush(heap, (nd, (nr, nc)))
+    return math.inf
+
+
+# --------------------------------------------------------------------------------------------
+# Segment / box geometry (vectorised)
+# --------------------------------------------------------------------------------------------
+
+
+def _segments_hit_boxes(p, q, boxes, closed):
+    """Liang-Barsky slab test of segment ``k`` (``p[k] -> q[k]``) against box ``k``.
+
+    Args:
+        p, q: ``(K, 2)`` segment endpoints.
+        boxes: ``(K, 4)`` boxes ``[x0, x1, y0, y1]``.
+        closed: test against the closed box if True, else against its open interior.
+
+    Returns:
+        ``(K,)`` bool, True where the segment meets the (closed / open) box.
+    """
+    t0 = np.zeros(len(p))
+    t1 = np.ones(len(p))
+    for axis, (lo_col, hi_col) in enumerate(((0, 1), (2, 3))):
+        a = p[:, axis]
+        d = q[:, axis] - a
+        lo = boxes[:, lo_col]
+        hi = boxes[:, hi_col]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta = (lo - a) / d
+            tb = (hi - a) / d
+        enter = np.minimum(ta, tb)
+        leave = np.maximum(ta, tb)
+        # A segment parallel to the slab is inside it for all t or for none.
+        flat = d == 0
+        inside = (lo <= a) & (a <= hi) if closed else (lo < a) & (a < hi)
+        enter = np.where(flat, np.where(inside, -np.inf, np.inf), enter)
+        leave = np.where(flat, np.where(inside, np.inf, -np.inf), leave)
+        t0 = np.maximum(t0, enter)
+        t1 = np.minimum(t1, leave)
+    return t0 <= t1 if closed else t0 < t1
+
+
+def _any_segment_hits(p, q, boxes, closed):
+    """For each segment ``p[k] -> q[k]``, whether it meets any of ``boxes``.
+
+    Boxes are first filtered by overlap with the segment's bounding box, then the exact slab
+    test runs on the surviving (segment, box) pairs only.
+
+    Args:
+        p, q: ``(N, 2)`` segment endpoints.
+        boxes: ``(B, 4)`` boxes ``[x0, x1, y0, y1]``.
+        closed: closed boxes if True, open interiors otherwise.
+
+    Returns:
+        ``(N,)`` bool.
+    """
+    n = len(p)
+    hit = np.zeros(n, dtype=bool)
+    if n == 0 or len(boxes) == 0:
+        return hit
+    bx0, bx1, by0, by1 = (boxes[:, i][None, :] for i in range(4))
+    chunk = max(1, _BLOCK // len(boxes))
+    for s in range(0, n, chunk):
+        ps, qs = p[s : s + chunk], q[s : s + chunk]
+        sx0 = np.minimum(ps[:, 0], qs[:, 0])[:, None]
+        sx1 = np.maximum(ps[:, 0], qs[:, 0])[:, None]
+        sy0 = np.minimum(ps[:, 1], qs[:, 1])[:, None]
+        sy1 = np.maximum(ps[:, 1], qs[:, 1])[:, None]
+        if closed:
+            near = (sx0 <= bx1) & (sx1 >= bx0) & (sy0 <= by1) & (sy1 >= by0)
+        else:
+            near = (sx0 < bx1) & (sx1 > bx0) & (sy0 < by1) & (sy1 > by0)
+        si, bj = np.nonzero(near)
+        if len(si) == 0:
+            continue
+        h = _segments_hit_boxes(ps[si], qs[si], boxes[bj], closed)
+        hit[s + si[h]] = True
+    return hit
+
+
+def _samples_blocked(grid, p, q, n_samples=24):
+    """Cheap sufficient test: does some sample point of ``p[k] -> q[k]`` lie in a blocked cell?
+
+    A sample inside a closed blocked cell lies in the open interior of that cell's inflated
+    box, so a True here is an exact "blocked" verdict; False says nothing (the exact slab test
+    must still run). Used only to skip most blocked pairs before the exact test.
+
+    Args:
+        grid: ``(H, W)`` bool.
+        p, q: ``(N, 2)`` segment endpoints inside the map.
+        n_samples: samples per segment, at ``t = (k + 0.5) / n_samples``.
+
+    Returns:
+        ``(N,)`` bool.
+    """
+    h, w = grid.shape
+    t = (np.arange(n_samples) + 0.5) / n_samples
+    out = np.zeros(len(p), dtype=bool)
+    chunk = max(1, _BLOCK // n_samples)
+    for s in range(0, len(p), chunk):
+        a, d = p[s : s + chunk], q[s : s + chunk] - p[s : s + chunk]
+        x = a[:, 0:1] + t[None, :] * d[:, 0:1]
+        y = a[:, 1:2] + t[None, :] * d[:, 1:2]
+        c = np.clip(np.floor(x).astype(np.int64), 0, w - 1)
+        r = np.clip(h - 1 - np.floor(y).astype(np.int64), 0, h - 1)
+        out[s : s + chunk] = grid[r, c].any(axis=1)
+    return out
+
+
+def _point_box_distance(pts, boxes):
+    """Euclidean distance from each point to each closed box, shape ``(N, B)``."""
+    x = pts[:, 0][:, None]
+    y = pts[:, 1][:, None]
+    dx = np.maximum(np.maximum(boxes[None, :, 0] - x, x - boxes[None, :, 1]), 0.0)
+    dy = np.maximum(np.maximum(boxes[None, :, 2] - y, y - boxes[None, :, 3]), 0.0)
+    return np.hypot(dx, dy)
+
+
+def _point_segment_distance(pts, a, b):
+    """Euclidean distance from each point to each segment ``a[k] -> b[k]``, shape ``(N, K)``."""
+    d = b - a  # (K, 2)
+    dd = np.einsum("ij,ij->i", d, d)  # (K,)
+    rel = pts[:, None, :] - a[None, :, :]  # (N, K, 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.einsum("nkj,kj->nk", rel, d) / dd[None, :]
+    t = np.where(dd[None, :] > 0, np.clip(t, 0.0, 1.0), 0.0)
+    foot = a[None, :, :] + t[..., None] * d[None, :, :]
+    return np.linalg.norm(pts[:, None, :] - foot, axis=-1)
+
+
+# --------------------------------------------------------------------------------------------
+# Any-angle shortest path (visibility graph)
+# --------------------------------------------------------------------------------------------
+
+
+def _corner_vertices(grid, eps):
+    """Convex corners of the blocked region (map outside included), pushed out by ``2 * eps``.
+
+    A lattice point is a convex corner exactly when one of its four surrounding cells is blocked
+    (cells outside the map count as blocked). Two blocked cells sharing an edge give a flat
+    boundary, two touching diagonally give a pinch that the ``eps`` inflation closes, and three
+    give a concave corner: none of these can be a bend of a shortest path.
+
+    Returns:
+        ``(verts, dirs)``: ``(V, 2)`` float64 positions and ``(V, 2)`` float64 unit-step
+        directions ``(+-1, +-1)`` pointing from the vertex towards its blocked cell.
+    """
+    h, w = grid.shape
+    pad = np.ones((h + 2, w + 2), dtype=bool)
+    pad[1:-1, 1:-1] = grid
+    # Lattice point (X, Y) <-> index [i, j] with i = H - Y, j = X; shapes (H + 1, W + 1).
+    nw, ne = pad[:-1, :-1], pad[:-1, 1:]
+    sw, se = pad[1:, :-1], pad[1:, 1:]
+    count = nw.astype(int) + ne + sw + se
+    verts, dirs = [], []
+    for quad, (dx, dy) in ((ne, (1, 1)), (nw, (-1, 1)), (se, (1, -1)), (sw, (-1, -1))):
+        i, j = np.nonzero((count == 1) & quad)
+        xs = j.astype(np.float64) - 2.0 * eps * dx
+        ys = (h - i).astype(np.float64) - 2.0 * eps * dy
+        verts.append(np.stack([xs, ys], axis=1))
+        dirs.append(np.tile(np.array([dx, dy], dtype=np.float64), (len(i), 1)))
+    return np.concatenate(verts), np.concatenate(dirs)
+
+
+def _tangent_at(u, dirs, tol=1e-3):
+    """Whether a line of direction ``u`` through a corner vertex is tangent to its cell.
+
+    The line is tangent unless it points strictly into the blocked quadrant or strictly into
+    the opposite one; a non-tangent edge can always be shortcut, so a shortest path never
+    uses it. ``tol`` (relative to ``|u|``) keeps near-axis-aligned edges, whose sign could be
+    flipped by the ``eps`` offsets.
+
+    Args:
+        u: ``(K, 2)`` edge directions.
+        dirs: ``(K, 2)`` corner directions (towards the blocked cell).
+
+    Returns:
+        ``(K,)`` bool.
+    """
+    m = tol * np.linalg.norm(u, axis=1)
+    a = u[:, 0] * dirs[:, 0]
+    b = u[:, 1] * dirs[:, 1]
+    into = (a > m) & (b > m)
+    away = (a < -m) & (b < -m)
+    return ~(into | away)
+
+
+@functools.lru_cache(maxsize=8)
+def _corner_graph_cached(shape, data, eps, prune):
+    grid = np.frombuffer(data, dtype=bool).reshape(shape)
+    verts, dirs = _corner_vertices(grid, eps)
+    boxes = _blocked_boxes(grid)
+    boxes = boxes + np.array([-eps, eps, -eps, eps])
+    ia, ib = np.triu_indices(len(verts), k=1)
+    if prune and len(ia):
+        u = verts[ib] - verts[ia]
+        keep = _tangent_at(u, dirs[ia]) & _tangent_at(u, dirs[ib])
+        ia, ib = ia[keep], ib[keep]
+    ok = ~_samples_blocked(grid, verts[ia], verts[ib])
+    ia, ib = ia[ok], ib[ok]
+    ok = ~_any_segment_hits(verts[ia], verts[ib], boxes, closed=False)
+    ia, ib = ia[ok], ib[ok]
+    wgt = np.linalg.norm(verts[ib] - verts[ia], axis=1)
+    for arr in (verts, dirs, boxes, ia, ib, wgt):
+        arr.setflags(write=False)
+    return verts, dirs, boxes, ia, ib, wgt
+
+
+def _corner_graph(grid, eps, prune):
+    """Visibility graph among corner vertices; cached per (grid, eps, prune)."""
+    grid = np.ascontiguousarray(grid, dtype=bool)
+    return _corner_graph_cached(grid.shape, grid.tobytes(), float(eps), bool(prune))
+
+
+def any_angle_shortest(grid, start_xy, goal_xy, eps=1e-6, prune=True):
+    """Euclidean shortest path length among the blocked cells, by an exact visibility graph.
+
+    Blocked cells are closed squares inflated by ``eps``, and the path must stay inside
+    ``[eps, W - eps] x [eps, H - eps]``; so a path may run along a wall but may not squeeze
+    through the point where two blocked cells touch diagonally. Graph vertices are the start,
+    the goal and the convex corners of the blocked region, each pushed ``2 * eps`` diagonally
+    away from its cell so it lies strictly in free space; an edge exists when the segment does
+    not meet the open interior of any inflated box (exact slab test). The result therefore
+    overestimates the ``eps -> 0`` length by at most a few ``eps`` per bend.
+
+    Args:
+        grid: ``(H, W)`` bool, True = blocked.
+        start_xy: ``(x, y)`` world start.
+        goal_xy: ``(x, y)`` world goal.
+        eps: inflation of the blocked cells and of the map border.
+        prune: keep only edges tangent to the obstacle at their corner ends (standard reduced
+            visibility graph; same answer, fewer segment tests). ``False`` tests all pairs.
+
+    Returns:
+        The length, or ``math.inf`` when the goal is unreachable or the start or goal lies in an
+        inflated blocked cell or outside the shrunk map.
+    """
+    grid = _check_grid(grid)
+    h, w = grid.shape
+    s = np.asarray(start_xy, dtype=np.float64).reshape(2)
+    g = np.asarray(goal_xy, dtype=np.float64).reshape(2)
+    verts, dirs, boxes, ia, ib, wgt = _corner_graph(grid, eps, prune)
+
+    def free(pt):
+        if not (eps <= pt[0] <= w - eps and eps <= pt[1] <= h - eps):
+            return False
+        inside = (
+            (boxes[:, 0] < pt[0])
+            & (pt[0] < boxes[:, 1])
+            & (boxes[:, 2] < pt[1])
+            & (pt[1] < boxes[:, 3])
+        )
+        return not inside.any()
+
+    if not (free(s) and free(g)):
+        return math.inf
+    if np.array_equal(s, g):
+        return 0.0
+    if not _any_segment_hits(s[None], g[None], boxes, closed=False)[0]:
+        return float(np.hypot(*(g - s)))
+
+    nv = len(verts)
+    src, dst = nv, nv + 1
+    ext_a, ext_b, ext_w = [], [], []
+    for node, pt in ((src, s), (dst, g)):
+        if nv == 0:
+            break
+        cand = np.arange(nv)
+        if prune:
+            cand = cand[_tangent_at(verts - pt, dirs)]
+        ps = np.broadcast_to(pt, (len(cand), 2))
+        ok = ~_any_segment_hits(ps, verts[cand], boxes, closed=False)
+        cand = cand[ok]
+        ext_a.append(np.full(len(cand), node))
+        ext_b.append(cand)
+        ext_w.append(np.linalg.norm(verts[cand] - pt, axis=1))
+
+    adj = [[] for _ in range(nv + 2)]
+    all_a = np.concatenate([ia, *ext_a]).tolist()
+    all_b = np.concatenate([ib, *ext_b]).tolist()
+    all_w = np.concatenate([wgt, *ext_w]).tolist()
+    for a, b, wt in zip(all_a, all_b, all_w, strict=True):
+        adj[a].append((b, wt))
+        adj[b].append((a, wt))
+
+    dist = [math.inf] * (nv + 2)
+    dist[src] = 0.0
+    heap = [(0.0, src)]
+    while heap:
+        d, u = heapq.heappop(heap)
+        if d > dist[u]:
+            continue
+        if u == dst:
+            return d
+        for v, wt in adj[u]:
+            nd = d + wt
+            if nd < dist[v]:
+                dist[v] = nd
+                heapq.heappush(heap, (nd, v))
+    return math.inf
+
+
+# --------------------------------------------------------------------------------------------
+# Clearance
+# --------------------------------------------------------------------------------------------
+
+
+def _border_distance(grid_shape, pts):
+    """Distance from each point to the outside of the map, 0 for points outside, ``(N,)``."""
+    h, w = grid_shape
+    x, y = pts[:, 0], pts[:, 1]
+    d = np.minimum(np.minimum(x, w - x), np.minimum(y, h - y))
+    return np.maximum(d, 0.0)
+
+
+def point_clearance(grid, pts):
+    """Exact Euclidean distance from each point to the blocked cells and the map outside.
+
+    Blocked cells are closed squares, so a point inside (or on the edge of) a blocked cell, or
+    outside the map, has clearance 0. Brute force over all blocked cells.
+
+    Args:
+        grid: ``(H, W)`` bool, True = blocked.
+        pts: ``(N, 2)`` world points ``(x, y)``.
+
+    Returns:
+        ``(N,)`` float64 clearances.
+    """
+    grid = _check_grid(grid)
+    pts = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    out = _border_distance(grid.shape, pts)
+    boxes = _blocked_boxes(grid)
+    if len(boxes) == 0 or len(pts) == 0:
+        return out
+    chunk = max(1, _BLOCK // len(boxes))
+    for s in range(0, len(pts), chunk):
+        d = _point_box_distance(pts[s : s + chunk], boxes).min(axis=1)
+        out[s : s + chunk] = np.minimum(out[s : s + chunk], d)
+    return out
+
+
+def polyline_clearance(grid, path):
+    """Exact minimum distance from a polyline to the blocked cells and the map outside.
+
+    Per segment: 0 if it meets a closed blocked box; otherwise the distance between two
+    disjoint convex sets in the plane is attained at a vertex of one of them, so it is the
+    minimum of (segment endpoints to box) and (box corners to segment). The distance to the map
+    outside is concave along a segment (the map is convex), so the minimum over the path
+    points is exact.
+
+    Args:
+        grid: ``(H, W)`` bool, True = blocked.
+        path: ``(M, 2)`` polyline vertices ``(x, y)``, ``M >= 1``.
+
+    Returns:
+        The clearance (float, 0 when the path touches an obstacle or leaves the map).
+    """
+    grid = _check_grid(grid)
+    path = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    if len(path) == 0:
+        raise ValueError("path must have at least one point, got shape (0, 2)")
+    best = float(point_clearance(grid, path).min())  # endpoints to boxes, and the border
+    boxes = _blocked_boxes(grid)
+    if len(path) == 1 or len(boxes) == 0 or best == 0.0:
+        return best
+    a, b = path[:-1], path[1:]
+    if _any_segment_hits(a, b, boxes, closed=True).any():
+        return 0.0
+    corners = np.concatenate(
+        [boxes[:, [0, 2]], boxes[:, [0, 3]], boxes[:, [1, 2]], boxes[:, [1, 3]]]
+    )
+    chunk = max(1, _BLOCK // len(a))
+    for s in range(0, len(corners), chunk):
+        best = min(best, float(_point_segment_distance(corners[s : s + chunk], a, b).min()))
+    return best
+
+
+def sampled_clearance(grid, path, spacing=0.01):
+    """Brute-force clearance: minimum ``point_clearance`` over points resampled along the path.
+
+    Every segment is sampled at a step of at most ``spacing`` (endpoints included). Since the
+    clearance is 1-Lipschitz, this is at most ``spacing / 2`` above the exact value.
+
+    Args:
+        grid: ``(H, W)`` bool, True = blocked.
+        path: ``(M, 2)`` polyline vertices ``(x, y)``, ``M >= 1``.
+        spacing: maximum distance between consecutive samples.
+
+    Returns:
+        The sampled clearance (float).
+    """
+    path = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    if len(path) == 0:
+        raise ValueError("path must have at least one point, got shape (0, 2)")
+    if spacing <= 0:
+        raise ValueError(f"spacing must be positive, got {spacing}")
+    samples = [path[:1]]
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        n = max(1, int(math.ceil(np.hypot(*(b - a)) / spacing)))
+        t = np.linspace(0.0, 1.0, n + 1)[1:, None]
+        samples.append(a + t * (b - a))
+    return float(point_clearance(grid, np.concatenate(samples)).min())
