@@ -2,6 +2,7 @@
 
 from jaxabc import clearance, colony, cost, gridsearch, scenes, smooth
 from jaxabc.cost import CostParams, path_cost, path_length
+from jaxabc.planner import Config, Result, solve, solve_batch
 from jaxabc.scene import (
     Scene,
     pad_grid,
@@ -10,7 +11,6 @@ from jaxabc.scene import (
     stack_scenes,
     xy_to_serial,
 )
-from jaxabc.solve import Config, Result, solve, solve_batch
 
 __version__ = "0.1.0"
 

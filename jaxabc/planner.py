@@ -148,7 +148,10 @@ def _path_objective(scene: Scene, cfg: Config) -> colony.Objective:
         prev, here, nxt = poly[rows, v - 1], poly[rows, v], poly[rows, v + 1]
         c = segment_costs(jnp.stack([prev, here], 1), jnp.stack([here, nxt], 1), scene, params,
                           corners)
-        seg = seg.at[rows, v - 1].set(c[:, 0]).at[rows, v].set(c[:, 1])
+        # Select rather than scatter: much cheaper on CPU for these small rows.
+        col = jnp.arange(k + 1)[None, :]
+        seg = jnp.where(col == (v - 1)[:, None], c[:, :1],
+                        jnp.where(col == v[:, None], c[:, 1:], seg))
         return jnp.sum(seg, -1), seg
 
     return colony.Objective(full, partial)
