@@ -142,7 +142,7 @@ def _validate_point(name, p, grid, margin) -> np.ndarray:
             "choose a free cell or clear grid[row, col]")
     clear = float(clearance.point_clearance(
         jnp.asarray(a, jnp.float32), clearance.pad_blocked(grid), h, w))
-    if clear < margin:
+    if clear < margin or clear <= 0:
         raise ValueError(
             f"{name}: ({x:g}, {y:g}) is only {clear:.3g} cells from a blocked cell or the map "
             f"border, less than margin={margin:g}; move it towards a cell centre or lower margin")

@@ -1,0 +1,55 @@
+"""The matplotlib plot of a scene and a planned path."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import jaxabc  # noqa: E402
+import jaxabc.plot  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def solved(small_cfg, key):
+    scene = jaxabc.scenes.paper(1)
+    return scene, jaxabc.solve(scene, key=key, config=small_cfg)
+
+
+def test_plot_returns_axes_and_saves_png(solved, tmp_path):
+    scene, result = solved
+    ax = jaxabc.plot.plot(scene, result, title="paper 1")
+    try:
+        assert isinstance(ax, matplotlib.axes.Axes)
+        assert ax.get_title() == "paper 1"
+        assert ax.get_xlim() == (0.0, 20.0) and ax.get_ylim() == (0.0, 20.0)
+        # The drawn path is the result's path.
+        lines = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == len(result.path)]
+        assert lines
+        np.testing.assert_allclose(lines[0].get_xdata(), np.asarray(result.path)[:, 0])
+        np.testing.assert_allclose(lines[0].get_ydata(), np.asarray(result.path)[:, 1])
+        assert "feasible" in ax.get_legend().get_texts()[-1].get_text()
+        out = tmp_path / "plot.png"
+        ax.figure.savefig(out)
+        data = out.read_bytes()
+        assert len(data) > 1000
+        assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    finally:
+        plt.close(ax.figure)
+
+
+def test_plot_scene_only_on_given_axes(tiny_scene, tmp_path):
+    fig, ax = plt.subplots()
+    try:
+        got = jaxabc.plot.plot(tiny_scene, ax=ax, show_waypoints=False)
+        assert got is ax
+        assert ax.get_legend() is None
+        assert ax.get_xlim() == (0.0, 8.0)
+        fig.savefig(tmp_path / "scene.png")
+        assert (tmp_path / "scene.png").stat().st_size > 500
+    finally:
+        plt.close(fig)

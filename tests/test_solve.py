@@ -1,0 +1,409 @@
+"""End-to-end planning: result structure, certified feasibility against the reference
+geometry, optimality bounds, determinism, batching, tracing and argument validation."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxabc
+
+try:
+    from . import reference as ref
+except ImportError:  # tests/ is not a package: pytest puts tests/ itself on sys.path
+    import reference as ref
+
+# The module that defines solve (it holds the trace counter).
+solve_mod = sys.modules[jaxabc.solve.__module__]
+
+
+def _np(tree):
+    return jax.tree_util.tree_map(np.asarray, tree)
+
+
+def _cell(scene, p):
+    return ref.xy_to_cell(scene.shape, float(p[0]), float(p[1]))
+
+
+@pytest.fixture(scope="module")
+def paper_results(small_cfg, key):
+    out = []
+    for i in (1, 2, 3, 4):
+        scene = jaxabc.scenes.paper(i)
+        out.append((scene, _np(jaxabc.solve(scene, key=key, config=small_cfg))))
+    return out
+
+
+@pytest.fixture(scope="module")
+def paper_refs(paper_results):
+    refs = []
+    for scene, _ in paper_results:
+        g = np.asarray(scene.grid)
+        octile = ref.octile_dijkstra(g, _cell(scene, scene.start), _cell(scene, scene.goal))
+        any_angle = ref.any_angle_shortest(g, np.asarray(scene.start, np.float64),
+                                           np.asarray(scene.goal, np.float64))
+        refs.append((octile, any_angle))
+    return refs
+
+
+# --------------------------------------------------------------------------------------------
+# Result structure
+# --------------------------------------------------------------------------------------------
+
+
+def test_result_shapes(paper_results, small_cfg):
+    scene, r = paper_results[0]
+    k = small_cfg.waypoints
+    assert isinstance(r, jaxabc.Result)
+    assert r.waypoints.shape == (k + 2, 2)
+    assert r.path.ndim == 2 and r.path.shape[1] == 2 and r.path.shape[0] > k + 2
+    assert r.history.shape == (small_cfg.iterations,)
+    for name in ("length", "feasible", "clearance", "cost", "evaluations", "grid_length"):
+        assert getattr(r, name).shape == (), name
+    assert r.feasible.dtype == np.bool_
+    assert r.path.dtype == np.float32 and r.waypoints.dtype == np.float32
+
+
+def test_path_ends_exactly_at_start_and_goal(paper_results):
+    for scene, r in paper_results:
+        start, goal = np.asarray(scene.start), np.asarray(scene.goal)
+        np.testing.assert_array_equal(r.path[0], start)
+        np.testing.assert_array_equal(r.path[-1], goal)
+        np.testing.assert_array_equal(r.waypoints[0], start)
+        np.testing.assert_array_equal(r.waypoints[-1], goal)
+
+
+def test_length_is_polyline_length(paper_results):
+    for _, r in paper_results:
+        want = np.linalg.norm(np.diff(r.path.astype(np.float64), axis=0), axis=1).sum()
+        assert float(r.length) == pytest.approx(want, rel=1e-5)
+
+
+def test_paper_scenes_feasible_and_certified_by_reference(paper_results):
+    for scene, r in paper_results:
+        g = np.asarray(scene.grid)
+        margin = float(scene.margin)
+        exact = ref.polyline_clearance(g, r.path.astype(np.float64))
+        assert bool(r.feasible)
+        assert exact >= margin - 1e-5 and exact > 0
+        # The reported clearance is a certified lower bound, exact below the 1.5 cap.
+        assert float(r.clearance) <= exact + 1e-5
+        assert float(r.clearance) == pytest.approx(min(exact, 1.5), abs=1e-4)
+        # The waypoint polygon itself is feasible too (it was certified before smoothing).
+        assert ref.polyline_clearance(g, r.waypoints.astype(np.float64)) >= margin - 1e-5
+
+
+def test_paper_scenes_length_between_reference_bounds(paper_results, paper_refs):
+    for (_, r), (octile, any_angle) in zip(paper_results, paper_refs, strict=True):
+        assert math.isfinite(octile) and math.isfinite(any_angle)
+        assert float(r.length) <= octile
+        assert float(r.length) >= any_angle - 1e-4
+        # Smoothing never lengthens the polygon.
+        wl = np.linalg.norm(np.diff(r.waypoints.astype(np.float64), axis=0), axis=1).sum()
+        assert float(r.length) <= wl + 1e-4
+
+
+def test_grid_length_matches_octile_dijkstra(paper_results, paper_refs):
+    for (_, r), (octile, _) in zip(paper_results, paper_refs, strict=True):
+        assert float(r.grid_length) == pytest.approx(octile, rel=1e-5)
+
+
+def test_cost_is_path_cost_of_waypoints(paper_results, small_cfg):
+    for scene, r in paper_results:
+        full = float(jaxabc.path_cost(jnp.asarray(r.waypoints[1:-1]), scene,
+                                      small_cfg.cost_params))
+        assert float(r.cost) == pytest.approx(full, rel=1e-4)
+        wl = np.linalg.norm(np.diff(r.waypoints.astype(np.float64), axis=0), axis=1).sum()
+        assert float(r.cost) >= wl - 1e-4
+        # The chosen polygon can be no better than the best cost the colony saw.
+        assert float(r.cost) >= float(r.history[-1]) - 1e-4
+
+
+def test_waypoints_within_bounds(paper_results):
+    for scene, r in paper_results:
+        m = float(scene.margin)
+        h, w = scene.shape
+        inner = r.waypoints[1:-1]
+        assert np.all(inner >= m - 1e-6)
+        assert np.all(inner[:, 0] <= w - m + 1e-6) and np.all(inner[:, 1] <= h - m + 1e-6)
+
+
+def test_history_non_increasing(paper_results):
+    for _, r in paper_results:
+        assert np.all(np.diff(r.history) <= 0)
+        assert np.all(np.isfinite(r.history))
+
+
+def test_evaluation_count(paper_results, small_cfg):
+    s, t = small_cfg.num_sources, small_cfg.iterations
+    for _, r in paper_results:
+        assert s + 2 * s * t <= int(r.evaluations) <= s + 2 * s * t + t
+
+
+# --------------------------------------------------------------------------------------------
+# Infeasible scenes
+# --------------------------------------------------------------------------------------------
+
+
+def _walled_scene(kind):
+    g = np.zeros((20, 20), bool)
+    if kind == "wall":
+        g[:, 10] = True
+    else:  # an anti-diagonal of cells touching only at their corners
+        g[np.arange(20), 19 - np.arange(20)] = True
+    return jaxabc.Scene.from_grid(g, start=(0.5, 19.5), goal=(19.5, 0.5))
+
+
+@pytest.mark.parametrize("kind", ["wall", "diagonal_pinch"])
+def test_walled_off_goal_is_infeasible(small_cfg, key, kind):
+    scene = _walled_scene(kind)
+    g = np.asarray(scene.grid)
+    assert ref.octile_dijkstra(g, (0, 0), (19, 19)) == math.inf
+    r = _np(jaxabc.solve(scene, key=key, config=small_cfg))
+    assert not bool(r.feasible)
+    assert float(r.grid_length) == math.inf
+    # Any continuous path from start to goal meets the wall.
+    assert ref.polyline_clearance(g, r.path.astype(np.float64)) == 0.0
+    assert float(r.clearance) == 0.0
+    np.testing.assert_array_equal(r.path[0], np.asarray(scene.start))
+    np.testing.assert_array_equal(r.path[-1], np.asarray(scene.goal))
+
+
+# --------------------------------------------------------------------------------------------
+# Determinism, batching, vmap
+# --------------------------------------------------------------------------------------------
+
+
+def test_deterministic_in_key(paper_results, small_cfg, key):
+    scene, r0 = paper_results[0]
+    r1 = _np(jaxabc.solve(scene, key=key, config=small_cfg))
+    for a, b in zip(jax.tree_util.tree_leaves(r0), jax.tree_util.tree_leaves(r1), strict=True):
+        np.testing.assert_array_equal(a, b)
+    r2 = _np(jaxabc.solve(scene, key=jax.random.key(123), config=small_cfg))
+    assert not np.array_equal(r2.waypoints, r0.waypoints)
+
+
+def _assert_results_close(a, b):
+    np.testing.assert_array_equal(a.feasible, b.feasible)
+    for name in ("waypoints", "path", "length", "cost", "history", "clearance"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-5,
+                                   err_msg=name)
+    np.testing.assert_array_equal(a.evaluations, b.evaluations)
+
+
+@pytest.fixture(scope="module")
+def batch_inputs(key):
+    scenes = [jaxabc.scenes.paper(i) for i in (1, 2, 3)]
+    keys = jax.random.split(jax.random.fold_in(key, 7), 3)
+    return scenes, jaxabc.stack_scenes(scenes), keys
+
+
+@pytest.fixture(scope="module")
+def batch_result(batch_inputs, small_cfg):
+    _, stacked, keys = batch_inputs
+    return _np(jaxabc.solve_batch(stacked, keys, small_cfg))
+
+
+def test_solve_batch_equals_single(batch_inputs, batch_result, small_cfg):
+    scenes, _, keys = batch_inputs
+    rb = batch_result
+    assert rb.waypoints.shape == (3, small_cfg.waypoints + 2, 2)
+    assert rb.history.shape == (3, small_cfg.iterations)
+    for i, scene in enumerate(scenes):
+        ri = _np(jaxabc.solve(scene, key=keys[i], config=small_cfg))
+        _assert_results_close(jax.tree_util.tree_map(lambda x, i=i: x[i], rb), ri)
+    assert np.all(rb.feasible)
+
+
+def test_vmap_of_solve(batch_inputs, batch_result, small_cfg):
+    _, stacked, keys = batch_inputs
+    rv = _np(jax.vmap(lambda s, k: jaxabc.solve(s, key=k, config=small_cfg))(stacked, keys))
+    assert rv.path.shape == batch_result.path.shape
+    _assert_results_close(rv, batch_result)
+
+
+def test_solve_batch_default_keys(batch_inputs, small_cfg):
+    _, stacked, _ = batch_inputs
+    rb = _np(jaxabc.solve_batch(stacked, config=small_cfg))
+    keys = jax.random.split(jax.random.key(0), 3)
+    rb2 = _np(jaxabc.solve_batch(stacked, keys, small_cfg))
+    np.testing.assert_array_equal(rb.waypoints, rb2.waypoints)
+
+
+# --------------------------------------------------------------------------------------------
+# Tracing
+# --------------------------------------------------------------------------------------------
+
+
+def test_solve_traces_once_per_config_and_shape(tiny_scene, paper_results, small_cfg):
+    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none")
+    other = jaxabc.Scene.from_grid(np.asarray(tiny_scene.grid), start=(1.5, 6.5),
+                                   goal=(6.5, 1.5), margin=0.2)
+    n0 = solve_mod._TRACES["solve"]
+    r1 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(1), config=cfg))
+    assert solve_mod._TRACES["solve"] == n0 + 1
+    r2 = _np(jaxabc.solve(other, key=jax.random.key(2), config=cfg))
+    r3 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(3), config=jaxabc.Config(
+        num_sources=4, waypoints=2, iterations=3, smooth="none")))  # equal, not identical
+    assert solve_mod._TRACES["solve"] == n0 + 1
+    # smooth="none": the path is the waypoint polygon.
+    np.testing.assert_array_equal(r1.path, r1.waypoints)
+    assert r1.waypoints.shape == (4, 2) and r1.history.shape == (3,)
+    np.testing.assert_array_equal(r2.path[0], [1.5, 6.5])
+    assert not np.array_equal(r1.waypoints, r3.waypoints)
+    # A different grid shape traces again ...
+    jaxabc.solve(jaxabc.pad_scene(tiny_scene, (9, 8)), key=jax.random.key(1), config=cfg)
+    assert solve_mod._TRACES["solve"] == n0 + 2
+    # ... while a (config, shape) pair compiled earlier (by the paper_results fixture) does not.
+    jaxabc.solve(jaxabc.scenes.paper(3), key=jax.random.key(9), config=small_cfg)
+    assert solve_mod._TRACES["solve"] == n0 + 2
+
+
+# --------------------------------------------------------------------------------------------
+# Validation
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("num_sources", 1),
+        ("num_sources", 2.5),
+        ("num_sources", True),
+        ("waypoints", 0),
+        ("iterations", 0),
+        ("limit", -1),
+        ("smooth", "foo"),
+        ("variant", "xyz"),
+        ("init", "random"),
+        ("smooth_spread", 0.9),
+        ("smooth_spread", -0.1),
+        ("penalty_weight", -1.0),
+        ("penalty_buffer", float("nan")),
+        ("bspline_order", 1),
+        ("smooth_samples", 0),
+    ],
+)
+def test_config_validation(field, value):
+    with pytest.raises(ValueError, match=rf"Config\.{field}"):
+        jaxabc.Config(**{field: value})
+
+
+def test_config_is_hashable_and_defaults_valid():
+    a, b = jaxabc.Config(), jaxabc.Config()
+    assert a == b and hash(a) == hash(b)
+    assert a.replace(iterations=5).iterations == 5
+    assert a.abandon_limit == a.num_sources * a.waypoints
+    assert jaxabc.Config(limit=3).abandon_limit == 3
+
+
+def test_solve_rejects_non_scene(small_cfg, tiny_scene):
+    with pytest.raises(TypeError, match="scene"):
+        jaxabc.solve(np.zeros((8, 8), bool), config=small_cfg)
+    with pytest.raises(TypeError, match="scene"):
+        jaxabc.solve(tuple(tiny_scene), config=small_cfg)
+    with pytest.raises(TypeError, match="config"):
+        jaxabc.solve(tiny_scene, config={"iterations": 3})
+    with pytest.raises(TypeError, match="scene"):
+        jaxabc.solve_batch(np.zeros((2, 8, 8), bool), config=small_cfg)
+
+
+def test_solve_rejects_batched_scene(tiny_scene, small_cfg):
+    batched = jaxabc.stack_scenes([tiny_scene, tiny_scene])
+    with pytest.raises(ValueError, match="scene"):
+        jaxabc.solve(batched, config=small_cfg)
+    with pytest.raises(ValueError, match="scenes"):
+        jaxabc.solve_batch(tiny_scene, config=small_cfg)
+
+
+# --------------------------------------------------------------------------------------------
+# Built-in and random scenes
+# --------------------------------------------------------------------------------------------
+
+
+def test_paper_scenes_layout():
+    for i in (1, 2, 3, 4):
+        s = jaxabc.scenes.paper(i)
+        assert s.shape == (20, 20)
+        np.testing.assert_array_equal(np.asarray(s.start), [0.5, 19.5])
+        np.testing.assert_array_equal(np.asarray(s.goal), [19.5, 0.5])
+        np.testing.assert_array_equal(np.asarray(s.grid), jaxabc.scenes.paper_grid(i))
+        assert 0.05 < np.asarray(s.grid).mean() < 0.4
+    for bad in (0, 5, "1"):
+        with pytest.raises(ValueError, match="^i:"):
+            jaxabc.scenes.paper_grid(bad)
+
+
+def test_random_scenes_solvable_and_deterministic():
+    grids = []
+    for seed in range(5):
+        k = jax.random.key(seed)
+        s = jaxabc.scenes.random(k, (12, 15), density=0.3)
+        g = np.asarray(s.grid)
+        assert g.shape == (12, 15)
+        start, goal = _cell(s, s.start), _cell(s, s.goal)
+        assert not g[start] and not g[goal]
+        assert math.isfinite(ref.octile_dijkstra(g, start, goal))
+        s2 = jaxabc.scenes.random(k, (12, 15), density=0.3)
+        np.testing.assert_array_equal(np.asarray(s2.grid), g)
+        np.testing.assert_array_equal(np.asarray(s2.start), np.asarray(s.start))
+        grids.append(g)
+    assert len({g.tobytes() for g in grids}) == 5
+    assert 0.15 < np.mean(grids) < 0.4
+
+
+def test_random_scene_arguments():
+    with pytest.raises(ValueError, match="density"):
+        jaxabc.scenes.random(jax.random.key(0), density=1.0)
+    with pytest.raises(RuntimeError):
+        jaxabc.scenes.random(jax.random.key(0), (6, 6), density=0.95, max_tries=3)
+    b = jaxabc.scenes.random_batch(jax.random.key(1), 3, shape=(10, 10))
+    assert b.grid.shape == (3, 10, 10)
+    for i in range(3):
+        assert math.isfinite(ref.octile_dijkstra(np.asarray(b.grid[i]), (0, 0), (9, 9)))
+
+
+# --------------------------------------------------------------------------------------------
+# Grid search used for seeding (and for Result.grid_length)
+# --------------------------------------------------------------------------------------------
+
+
+def test_distance_field_and_route_match_octile_dijkstra():
+    rng = np.random.default_rng(0)
+    dist = jax.jit(jaxabc.gridsearch.distance_field)
+    route = jax.jit(jaxabc.gridsearch.grid_route, static_argnums=3)
+    h, w = 9, 11
+    checked = unreachable = 0
+    for _ in range(4):
+        g = rng.random((h, w)) < 0.3
+        free = np.argwhere(~g)
+        goal = tuple(int(v) for v in free[rng.integers(len(free))])
+        d = np.asarray(dist(g, goal))
+        assert np.all(np.isinf(d[g]))
+        for cell in free[rng.choice(len(free), 8, replace=False)]:
+            cell = tuple(int(v) for v in cell)
+            want = ref.octile_dijkstra(g, cell, goal)
+            if math.isinf(want):
+                assert math.isinf(d[cell])
+                unreachable += 1
+                continue
+            assert d[cell] == pytest.approx(want, rel=1e-5)
+            start_xy = jnp.asarray(ref.cell_centre(g.shape, *cell), jnp.float32)
+            goal_xy = jnp.asarray(ref.cell_centre(g.shape, *goal), jnp.float32)
+            pts, length, ok = route(g, start_xy, goal_xy, h * w)
+            pts = np.asarray(pts, np.float64)
+            assert bool(ok) and float(length) == pytest.approx(want, rel=1e-5)
+            np.testing.assert_array_equal(pts[0], np.asarray(start_xy))
+            np.testing.assert_array_equal(pts[-1], np.asarray(goal_xy))
+            steps = np.diff(pts, axis=0)
+            assert np.all(np.abs(steps) <= 1 + 1e-6)  # 8-connected moves (or staying put)
+            assert np.linalg.norm(steps, axis=1).sum() == pytest.approx(want, rel=1e-5)
+            # No move enters a blocked cell or cuts a blocked corner.
+            assert ref.polyline_clearance(g, pts) > 0
+            checked += 1
+    assert checked >= 10
