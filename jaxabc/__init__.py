@@ -1,7 +1,9 @@
 """jaxabc: JAX-accelerated, vectorised Artificial Bee Colony path planning for USVs."""
 
-from jaxabc import clearance, colony, cost, gridsearch, scenes, smooth
+from jaxabc import clearance, colony, cost, currents, gridsearch, io, movers, scenes, smooth
 from jaxabc.cost import CostParams, path_cost, path_length
+from jaxabc.currents import travel_time
+from jaxabc.movers import Movers
 from jaxabc.planner import Config, Result, solve, solve_batch
 from jaxabc.scene import (
     Scene,
@@ -17,12 +19,16 @@ __version__ = "0.1.0"
 __all__ = [
     "Config",
     "CostParams",
+    "Movers",
     "Result",
     "Scene",
     "clearance",
     "colony",
     "cost",
+    "currents",
     "gridsearch",
+    "io",
+    "movers",
     "pad_grid",
     "pad_scene",
     "path_cost",
@@ -33,5 +39,6 @@ __all__ = [
     "solve",
     "solve_batch",
     "stack_scenes",
+    "travel_time",
     "xy_to_serial",
 ]

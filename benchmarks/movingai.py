@@ -1,0 +1,238 @@
+"""Path quality and speed on MovingAI benchmark maps (random-32-32-10 and arena).
+
+    python benchmarks/movingai.py [--n 60] [--n-arena 130] [--waypoints 12] [--iterations 200]
+                                  [--sources 32] [--seed 0] [--md out.md]
+
+Reads the maps and scenarios with ``jaxabc.io`` from ``../shared/data/movingai`` (or
+``--data``), takes the ``--n`` longest scenarios of random-32-32-10 (highest bucket, then
+largest optimal length) and the ``--n-arena`` longest of arena (default: all 130), and solves
+each map's scenarios in one batched ``solve_batch``. Every path is checked independently of
+the library with ``tests/reference.py``: its exact clearance (``polyline_clearance``) against
+the margin, its length against the file's 8-connected optimum (``optimal_length``: diagonals
+cost sqrt(2), no corner cutting) and against the exact any-angle optimum
+(``any_angle_shortest``, a visibility graph that ignores the margin, so a path that keeps the
+margin is a little longer than it). Scenarios whose path is not feasible are listed with the
+planner's diagnostics (its grid route length and cost, and whether the seed route fitted into
+the given number of waypoints).
+
+Defaults: waypoints 12, iterations 200, 32 sources, i.e. ``jaxabc.Config()``. On these maps
+16, 20 or 24 waypoints, 300-400 iterations or 64 sources gave the same 100 % feasibility and
+the same median lengths (within 0.003) at 1.3-4.5x the time: the grid-route seed needs at
+most 7 waypoints here (3 on arena), and the few paths 3-8 % above the any-angle optimum go
+around obstacles on the other side (the grid route's homotopy class), which more waypoints or
+iterations do not change.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _util  # noqa: E402
+import reference as ref  # noqa: E402
+
+import jaxabc  # noqa: E402
+from jaxabc import clearance, cost, gridsearch  # noqa: E402
+from jaxabc import io as jio  # noqa: E402
+
+DATA = ROOT.parent / "shared" / "data" / "movingai"
+MAPS = {  # name: (map file, scen file)
+    "random-32-32-10": ("random-32-32-10.map", "random-32-32-10-random-1.scen"),
+    "arena": ("arena.map", "arena.map.scen"),
+}
+DEFAULT_WAYPOINTS = 12  # = jaxabc.Config(); see the module docstring
+DEFAULT_ITERATIONS = 200
+
+
+def longest(scen, n):
+    """The ``n`` longest scenarios: highest bucket first, then largest optimal length."""
+    order = sorted(range(len(scen)), key=lambda i: (-scen[i].bucket, -scen[i].optimal_length, i))
+    return [scen[i] for i in order[: min(n, len(scen))]]
+
+
+def seed_diagnosis(scene, cfg):
+    """How the planner's ``init="grid"`` seed fares: ``(anchors_needed, seed_clear)``.
+
+    ``anchors_needed`` is the number of interior waypoints the greedy line-of-sight
+    shortcutting of the shortest 8-connected grid route needs to reach the goal with every
+    chord checked (the same greedy step, window and test as ``gridsearch.string_pull``, which
+    ends with an unchecked chord to the goal when it has fewer waypoints than that);
+    ``seed_clear`` says whether the seed polygon the planner builds with ``cfg.waypoints``
+    waypoints is certified clear of the margin. ``(None, False)`` when the goal is unreachable.
+    """
+    h, w = scene.shape
+    route, _, ok = gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
+    if not bool(ok):
+        return None, False
+    thresh = scene.margin + cfg.penalty_buffer
+
+    def is_clear(p):
+        return cost.sdf_lookup(p, scene.sdf, h) >= thresh
+
+    window, samples = 16, 64  # string_pull's defaults, as the planner calls it
+    route_np = np.asarray(route)
+    n = len(route_np)
+    t = (jnp.arange(samples, dtype=route.dtype) + 0.5) / samples
+    offs = np.arange(1, window + 1)
+    a, anchors = 0, 0
+    while not np.all(route_np[a] == route_np[-1]):
+        j = np.minimum(a + offs, n - 1)
+        p, q = route[a], route[j]
+        pts = p[None, None] + t[None, :, None] * (q - p[None])[:, None]
+        clear = np.asarray(jnp.all(is_clear(pts), -1)) | (offs == 1)
+        a = int(min(np.max(np.where(clear, j, a + 1)), n - 1))
+        anchors += 1
+    anchors -= 1  # the last step lands on the goal, which is not an interior waypoint
+    seed = gridsearch.string_pull(route, is_clear, cfg.waypoints)
+    poly = jnp.concatenate([scene.start[None], seed, scene.goal[None]], 0)
+    c = float(clearance.certify(poly[None], clearance.pad_blocked(scene.grid), h, w,
+                                3 * (h + w))[0])
+    return anchors, c >= float(scene.margin) and c > 0
+
+
+def run_map(name, grid, scen, cfg, margin, seed, repeats):
+    scenes = [jaxabc.Scene.from_grid(grid, s.start, s.goal, margin=margin) for s in scen]
+    batch = jaxabc.stack_scenes(scenes)
+    n = len(scen)
+    keys = jax.random.split(jax.random.key(seed), n)
+    first, run, res = _util.timed(lambda s, k: jaxabc.solve_batch(s, k, cfg), batch, keys,
+                                  repeats=repeats)
+    recs = []
+    for b, s in enumerate(scen):
+        path = np.asarray(res.path[b], float)
+        clear = ref.polyline_clearance(grid, path)
+        aa = ref.any_angle_shortest(grid, s.start, s.goal)
+        length = float(res.length[b])
+        recs.append(dict(
+            scen=s, feasible=bool(res.feasible[b]), clear=clear, ok=clear >= margin - 1e-5,
+            length=length, oc=s.optimal_length, aa=aa, grid_length=float(res.grid_length[b]),
+            cost=float(res.cost[b]), lib_clear=float(res.clearance[b]), scene=scenes[b]))
+    return dict(name=name, n=n, first=first, run=run, recs=recs)
+
+
+def summary_row(out):
+    recs = out["recs"]
+    n = out["n"]
+    good = [r for r in recs if r["feasible"] and r["ok"]]
+    ro = np.array([r["length"] / r["oc"] for r in good]) if good else np.array([np.nan])
+    ra = np.array([r["length"] / r["aa"] for r in good]) if good else np.array([np.nan])
+    n_feas = sum(r["feasible"] for r in recs)
+    n_ok = sum(r["ok"] for r in recs)
+    lied = sum(r["feasible"] and not r["ok"] for r in recs)
+    compile_s = max(out["first"] - out["run"], 0.0)
+    return [
+        out["name"], n, f"{n_feas} ({100 * n_feas / n:.0f} %)",
+        f"{n_ok} ({100 * n_ok / n:.0f} %)", lied,
+        f"{np.median(ro):.3f}", f"{ro.max():.3f}", f"{np.mean(ro < 1) * 100:.0f} %",
+        f"{np.median(ra):.3f}", f"{ra.max():.3f}",
+        f"{min(r['clear'] for r in recs):.3f}",
+        f"{compile_s:.1f}", f"{1000 * out['run'] / n:.1f}",
+    ]
+
+
+SUMMARY_HEADER = [
+    "map", "scenes", "flagged feasible", "clearance >= margin (ref.)", "flagged but not clear",
+    "median length / 8-conn. opt.", "max length / 8-conn.", "shorter than 8-conn.",
+    "median length / any-angle", "max length / any-angle", "min clearance (ref.)",
+    "compile s", "ms / scene",
+]
+
+
+def failure_rows(out, cfg, diagnose):
+    rows = []
+    for r in out["recs"]:
+        if r["feasible"] and r["ok"]:
+            continue
+        s = r["scen"]
+        need, seed_ok = seed_diagnosis(r["scene"], cfg) if diagnose else ("-", "-")
+        rows.append([
+            out["name"], f"{s.start_cell} -> {s.goal_cell}", s.bucket, f"{s.optimal_length:.2f}",
+            f"{r['grid_length']:.2f}", f"{r['cost']:.2f}", f"{r['length']:.2f}",
+            f"{r['aa']:.2f}", f"{r['lib_clear']:.3f}", f"{r['clear']:.3f}", r["feasible"],
+            need if need is not None else "unreachable", seed_ok,
+        ])
+    return rows
+
+
+FAILURE_HEADER = [
+    "map", "start -> goal (row, col)", "bucket", "8-conn. opt.", "result.grid_length",
+    "result.cost", "length", "any-angle opt.", "result.clearance", "clearance (ref.)",
+    "flagged feasible", "anchors the seed route needs", "seed clear with the given waypoints",
+]
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", type=Path, default=DATA, help="folder with the MovingAI files")
+    ap.add_argument("--maps", default=",".join(MAPS), help="comma-separated: " + ", ".join(MAPS))
+    ap.add_argument("--n", type=int, default=60,
+                    help="longest random-32-32-10 scenarios to solve (default 60)")
+    ap.add_argument("--n-arena", type=int, default=130,
+                    help="longest arena scenarios to solve (default 130 = all)")
+    ap.add_argument("--waypoints", type=int, default=DEFAULT_WAYPOINTS)
+    ap.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS)
+    ap.add_argument("--sources", type=int, default=jaxabc.Config().num_sources)
+    ap.add_argument("--margin", type=float, default=0.1)
+    ap.add_argument("--seed", type=int, default=0, help="PRNG seed of the per-scene keys")
+    ap.add_argument("--repeats", type=int, default=2,
+                    help="timed runs after the compiling one (median reported)")
+    ap.add_argument("--no-diagnose", action="store_true",
+                    help="skip the seed-route diagnosis of failed scenarios")
+    ap.add_argument("--md", default=None, help="also write the tables to this Markdown file")
+    args = ap.parse_args(argv)
+
+    if not args.data.is_dir():
+        sys.exit(f"MovingAI data not found at {args.data}; pass --data")
+    names = [m.strip() for m in args.maps.split(",") if m.strip()]
+    for m in names:
+        if m not in MAPS:
+            sys.exit(f"--maps: unknown map {m!r}; choose from {', '.join(MAPS)}")
+    cfg = jaxabc.Config(num_sources=args.sources, waypoints=args.waypoints,
+                        iterations=args.iterations)
+    counts = {"random-32-32-10": args.n, "arena": args.n_arena}
+
+    outs = []
+    for m in names:
+        map_file, scen_file = MAPS[m]
+        grid = jio.read_map(args.data / map_file)
+        scen = longest(jio.read_scen(args.data / scen_file), counts[m])
+        if not scen:
+            continue
+        outs.append(run_map(f"{m} ({grid.shape[0]}x{grid.shape[1]})", grid, scen, cfg,
+                            args.margin, args.seed, args.repeats))
+
+    buckets = {o["name"]: (min(r["scen"].bucket for r in o["recs"]),
+                           max(r["scen"].bucket for r in o["recs"]),
+                           min(r["oc"] for r in o["recs"])) for o in outs}
+    head = [
+        f"machine: {_util.machine()}",
+        f"config: waypoints {cfg.waypoints}, iterations {cfg.iterations}, sources "
+        f"{cfg.num_sources}, margin {args.margin}, seed {args.seed}; one batched solve per map",
+        "length ratios over the paths flagged feasible and clear (ref.); compile s = first call "
+        f"minus the median of {args.repeats} timed call(s)",
+    ]
+    head += [f"{k}: buckets {lo}-{hi}, optimal length >= {mn:.2f}"
+             for k, (lo, hi, mn) in buckets.items()]
+    t1 = _util.table(SUMMARY_HEADER, [summary_row(o) for o in outs])
+    fails = [row for o in outs for row in failure_rows(o, cfg, not args.no_diagnose)]
+    text = "\n".join(head) + "\n\n" + t1 + "\n"
+    if fails:
+        text += "\nScenarios without a clear path:\n\n" + _util.table(FAILURE_HEADER, fails) + "\n"
+    else:
+        text += "\nEvery path is flagged feasible and independently clear of the margin.\n"
+    print(text)
+    if args.md:
+        Path(args.md).write_text(text)
+    return outs
+
+
+if __name__ == "__main__":
+    main()
