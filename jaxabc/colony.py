@@ -65,6 +65,18 @@ def as_objective(f) -> Objective:
     return Objective(full, partial)
 
 
+class Moves(NamedTuple):
+    """How a bee perturbs a source (static settings).
+
+    ``group`` consecutive coordinates move together (1 = the paper's single dimension; 2 =
+    one 2-D waypoint), each with its own ``phi``. ``guide > 0`` adds the best-guided term of
+    GABC (Zhu & Kwong 2010), ``psi (best_j - x_ij)`` with ``psi ~ U(0, guide)``.
+    """
+
+    group: int = 1
+    guide: float = 0.0
+
+
 class ColonyState(NamedTuple):
     """Run state of the colony (a pytree)."""
 
@@ -137,23 +149,42 @@ def init(key, objective, lower, upper, num_sources: int, *, x0=None) -> ColonySt
     return _track_best(state)
 
 
-def _neighbour(u, sources, base, lower, upper):
-    """Eq. (3) move from ``sources[base]``: one dimension, partner ``k != base``.
+def _rows(moves: Moves) -> int:
+    return 2 + 2 * moves.group if moves.guide > 0 else 2 + moves.group
 
-    ``u (3, n)`` are U(0, 1) numbers (one draw per phase is cheaper than several).
+
+def _neighbour(u, sources, base, lower, upper, best=None, moves: Moves | None = None):
+    """Eq. (3) move from ``sources[base]``: one dimension (or group), partner ``k != base``.
+
+    ``u (rows, n)`` are U(0, 1) numbers (one draw per phase is cheaper than several).
+
+    Returns:
+      ``(candidates (n, D), first_dim (n,), partner (n,))``.
     """
+    moves = Moves() if moves is None else moves
     s, d = sources.shape
-    dims = jnp.minimum((u[0] * d).astype(jnp.int32), d - 1)
+    g = moves.group
+    n_groups = d // g
+    first = jnp.minimum((u[0] * n_groups).astype(jnp.int32), n_groups - 1) * g
     # A partner other than the base source: an offset in 1..S-1, modulo S.
     off = 1 + jnp.minimum((u[1] * (s - 1)).astype(jnp.int32), s - 2)
     partner = (base + off) % s
-    phi = (2.0 * u[2] - 1.0).astype(sources.dtype)
     xb = sources[base]
-    xij = jnp.take_along_axis(xb, dims[:, None], 1)[:, 0]
-    xkj = sources[partner, dims]
-    vij = jnp.clip(xij + phi * (xij - xkj), lower[dims], upper[dims])
-    cand = xb.at[jnp.arange(base.shape[0]), dims].set(vij)
-    return cand, dims, partner
+    xk = sources[partner]
+    rows = jnp.arange(base.shape[0])
+    cand = xb
+    for q in range(g):
+        dims = first + q
+        xij = jnp.take_along_axis(xb, dims[:, None], 1)[:, 0]
+        xkj = jnp.take_along_axis(xk, dims[:, None], 1)[:, 0]
+        phi = (2.0 * u[2 + q] - 1.0).astype(sources.dtype)
+        vij = xij + phi * (xij - xkj)
+        if moves.guide > 0 and best is not None:
+            psi = (moves.guide * u[2 + g + q]).astype(sources.dtype)
+            vij = vij + psi * (best[dims] - xij)
+        vij = jnp.clip(vij, lower[dims], upper[dims])
+        cand = cand.at[rows, dims].set(vij)
+    return cand, first, partner
 
 
 def _take(tree, idx):
@@ -167,13 +198,15 @@ def _where(mask, a, b):
     return jax.tree_util.tree_map(sel, a, b)
 
 
-def employed(state: ColonyState, key, objective, lower, upper) -> ColonyState:
+def employed(state: ColonyState, key, objective, lower, upper,
+             moves: Moves | None = None) -> ColonyState:
     """Employed-bee phase: one Eq. (3) move per source, then greedy selection."""
+    moves = Moves() if moves is None else moves
     objective = as_objective(objective)
     s = state.sources.shape[0]
     base = jnp.arange(s)
-    u = jax.random.uniform(key, (3, s), state.sources.dtype)
-    cand, dims, _ = _neighbour(u, state.sources, base, lower, upper)
+    u = jax.random.uniform(key, (_rows(moves), s), state.sources.dtype)
+    cand, dims, _ = _neighbour(u, state.sources, base, lower, upper, state.best_x, moves)
     c, aux = objective.partial(cand, dims, state.aux)
     c = _clean(c)
     better = c < state.costs
@@ -187,13 +220,16 @@ def employed(state: ColonyState, key, objective, lower, upper) -> ColonyState:
     return _track_best(state)
 
 
-def onlooker(state: ColonyState, key, objective, lower, upper) -> ColonyState:
+def onlooker(state: ColonyState, key, objective, lower, upper,
+             moves: Moves | None = None) -> ColonyState:
     """Onlooker phase: roulette (Eq. 5) on fitness (Eq. 4), Eq. (3) moves, greedy selection."""
+    moves = Moves() if moves is None else moves
     objective = as_objective(objective)
     s = state.sources.shape[0]
-    u = jax.random.uniform(key, (4, s), state.sources.dtype)
-    choice = roulette(fitness(state.costs), u[3])
-    cand, dims, _ = _neighbour(u[:3], state.sources, choice, lower, upper)
+    r = _rows(moves)
+    u = jax.random.uniform(key, (r + 1, s), state.sources.dtype)
+    choice = roulette(fitness(state.costs), u[r])
+    cand, dims, _ = _neighbour(u[:r], state.sources, choice, lower, upper, state.best_x, moves)
     c, aux = objective.partial(cand, dims, _take(state.aux, choice))
     c = _clean(c)
     # Best candidate per chosen source (ties: lowest onlooker index).
@@ -218,8 +254,8 @@ def scout(state: ColonyState, key, objective, lower, upper, limit, sampler=None)
     """Scout phase (Eq. 6): abandon the most-tried source once its trials exceed ``limit``.
 
     Args:
-      sampler: optional ``sampler(key) -> (D,)`` for the replacement source; default uniform
-        in the bounds, Eq. (6).
+      sampler: optional ``sampler(key, state) -> (D,)`` for the replacement source; default
+        uniform in the bounds, Eq. (6).
     """
     objective = as_objective(objective)
     i = jnp.argmax(state.trials)
@@ -228,7 +264,7 @@ def scout(state: ColonyState, key, objective, lower, upper, limit, sampler=None)
         u = jax.random.uniform(key, lower.shape, lower.dtype)
         new = lower + (upper - lower) * u  # Eq. (6)
     else:
-        new = jnp.clip(sampler(key), lower, upper)
+        new = jnp.clip(sampler(key, state), lower, upper)
     c, aux = objective.full(new[None])
     c = _clean(c)
     mask = (jnp.arange(state.sources.shape[0]) == i) & fire
@@ -243,16 +279,17 @@ def scout(state: ColonyState, key, objective, lower, upper, limit, sampler=None)
     return _track_best(state)
 
 
-def step(state: ColonyState, key, objective, lower, upper, limit, sampler=None) -> ColonyState:
+def step(state: ColonyState, key, objective, lower, upper, limit, sampler=None,
+         moves: Moves | None = None) -> ColonyState:
     """One ABC iteration: employed, onlooker, scout."""
     ke, ko, ks = jax.random.split(key, 3)
-    state = employed(state, ke, objective, lower, upper)
-    state = onlooker(state, ko, objective, lower, upper)
+    state = employed(state, ke, objective, lower, upper, moves)
+    state = onlooker(state, ko, objective, lower, upper, moves)
     return scout(state, ks, objective, lower, upper, limit, sampler)
 
 
 def run(state: ColonyState, key, objective, lower, upper, *, iterations: int, limit,
-        sampler=None):
+        sampler=None, moves: Moves | None = None):
     """Runs ``iterations`` ABC steps with one ``lax.scan``.
 
     Returns:
@@ -264,7 +301,7 @@ def run(state: ColonyState, key, objective, lower, upper, *, iterations: int, li
     upper = jnp.asarray(upper)
 
     def body(st, k):
-        st = step(st, k, objective, lower, upper, limit, sampler)
+        st = step(st, k, objective, lower, upper, limit, sampler, moves)
         return st, st.best_cost
 
     return jax.lax.scan(body, state, jax.random.split(key, iterations))
@@ -279,7 +316,7 @@ class MinimizeResult(NamedTuple):
 
 
 def minimize(objective, lower, upper, key, *, num_sources: int = 32, iterations: int = 200,
-             limit=None, x0=None, sampler=None) -> MinimizeResult:
+             limit=None, x0=None, sampler=None, moves: Moves | None = None) -> MinimizeResult:
     """Minimises any objective over a box with the traditional ABC.
 
     Args:
@@ -290,7 +327,8 @@ def minimize(objective, lower, upper, key, *, num_sources: int = 32, iterations:
       iterations: number of ABC cycles.
       limit: trials before a source is abandoned; default ``S * D / 2``.
       x0: optional ``(S, D)`` initial sources; default Eq. (2).
-      sampler: optional scout sampler ``sampler(key) -> (D,)``.
+      sampler: optional scout sampler ``sampler(key, state) -> (D,)``.
+      moves: how bees perturb sources (:class:`Moves`); default the paper's Eq. (3).
 
     Returns:
       A :class:`MinimizeResult`.
@@ -316,5 +354,5 @@ def minimize(objective, lower, upper, key, *, num_sources: int = 32, iterations:
     ki, kr = jax.random.split(key)
     state = init(ki, objective, lower, upper, num_sources, x0=x0)
     state, hist = run(state, kr, objective, lower, upper, iterations=iterations, limit=limit,
-                      sampler=sampler)
+                      sampler=sampler, moves=moves)
     return MinimizeResult(state.best_x, state.best_cost, hist, state.evaluations, state)

@@ -14,12 +14,17 @@ useful gradient everywhere near and inside obstacles.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from jaxabc import currents as _cur
+from jaxabc import movers as _mov
 from jaxabc.scene import SDF_RES, Scene
+
+OBJECTIVES = ("length", "time", "energy")
 
 
 class CostParams(NamedTuple):
@@ -28,6 +33,14 @@ class CostParams(NamedTuple):
     weight: float = 100.0  # penalty per cell of path length and cell of violation depth
     buffer: float = 0.05  # extra clearance beyond the margin that the penalty asks for
     samples: int = 16  # penalty samples per segment
+    objective: str = "length"  # "length", "time" (under the current) or "energy"
+    currents: bool = False  # penalise stretches the vehicle cannot sail (crab limit, stall)
+    max_crab: float = math.pi / 3  # crab-angle limit (Eq. 17 bands), radians
+    current_weight: float = 100.0  # penalty per unit of crab-limit / stall violation
+    movers: bool = False  # penalise predicted proximity to (screened) moving obstacles
+    mover_weight: float = 50.0  # penalty per cell of intrusion into a mover's safety disc
+    mover_clearance: float = 0.7  # extra safety distance around a mover's radius
+    mover_horizon: float = 1.0  # how far ahead (time) a random walker's disc is inflated
 
 
 def sdf_corners(sdf):
@@ -68,18 +81,21 @@ def sdf_lookup(points, sdf, height, corners=None):
     return top + fv * (bot - top)
 
 
-def segment_costs(a, b, scene: Scene, params: CostParams | None = None,
-                  corners=None):
-    """Cost of straight segments ``a -> b``: length plus obstacle penalty.
+def segment_terms(a, b, scene: Scene, params: CostParams | None = None, corners=None,
+                  t0=None, active=None):
+    """Cost and duration of straight segments ``a -> b``.
 
     Args:
       a, b: ``(..., 2)`` segment endpoints.
       scene: an unbatched :class:`Scene`.
       params: cost numbers.
       corners: optional ``sdf_corners(scene.sdf)``, precomputed.
+      t0: ``(...)`` time at which each segment starts (for the mover penalty); default 0.
+      active: ``(M,)`` bool, movers that take part (default: all live movers).
 
     Returns:
-      ``(...)`` cost of each segment.
+      ``(cost (...), duration (...))``: the objective's part (length, time or energy) plus
+      penalties, and the time the vehicle needs for the segment.
     """
     params = CostParams() if params is None else params
     d = b - a
@@ -87,9 +103,67 @@ def segment_costs(a, b, scene: Scene, params: CostParams | None = None,
     length = jnp.sqrt(jnp.sum(d * d, -1) + 1e-12)
     t = (jnp.arange(params.samples, dtype=a.dtype) + 0.5) / params.samples
     pts = a[..., None, :] + t[:, None] * d[..., None, :]
-    s = sdf_lookup(pts, scene.sdf, scene.grid.shape[-2], corners)
-    viol = jax.nn.relu(scene.margin + params.buffer - s)
-    return length + params.weight * length * jnp.mean(viol, -1)
+    sd = sdf_lookup(pts, scene.sdf, scene.grid.shape[-2], corners)
+    viol = jax.nn.relu(scene.margin + params.buffer - sd)
+    cost = params.weight * length * jnp.mean(viol, -1)
+    speed = scene.usv_speed
+    needs_motion = params.currents or params.objective != "length"
+    if needs_motion:
+        e = d / length[..., None]
+        c = _cur.current_at(pts, scene.current)
+        s, sin_crab, _ = _cur.motion(e[..., None, :], c, speed)
+        floor = _cur.MIN_SPEED_FRACTION * speed
+        s_safe = jnp.where(jnp.isfinite(s), jnp.maximum(s, floor), floor)
+        duration = length * jnp.mean(1.0 / s_safe, -1)
+        bad = (jax.nn.relu(sin_crab - jnp.sin(params.max_crab))
+               + jax.nn.relu(floor - jnp.where(jnp.isfinite(s), s, -speed)) / speed)
+        cost = cost + params.current_weight * length * jnp.mean(bad, -1)
+    else:
+        duration = length / speed
+    if params.objective == "length":
+        cost = cost + length
+    elif params.objective == "time":
+        cost = cost + duration
+    else:  # energy: constant ground speed `speed`, through-water velocity speed*e - c
+        vtw = speed * e[..., None, :] - c
+        p3 = jnp.sum(vtw * vtw, -1) ** 1.5
+        cost = cost + length * jnp.mean(p3, -1) / speed
+    mv = scene.movers
+    if params.movers and mv.pos.shape[0] > 0:
+        t0 = jnp.zeros(length.shape, a.dtype) if t0 is None else t0
+        ts = t0[..., None] + duration[..., None] * t  # (..., samples)
+        centres, radii = _mov.predict(mv, ts, params.mover_horizon)  # (..., n, M, 2)
+        dist = jnp.sqrt(jnp.sum((pts[..., None, :] - centres) ** 2, -1) + 1e-12)
+        act = mv.mask if active is None else active
+        intr = jnp.where(act, jax.nn.relu(radii + params.mover_clearance - dist), 0.0)
+        cost = cost + params.mover_weight * length * jnp.mean(jnp.sum(intr, -1), -1)
+    return cost, duration
+
+
+def segment_costs(a, b, scene: Scene, params: CostParams | None = None,
+                  corners=None):
+    """Cost of straight segments ``a -> b`` (see :func:`segment_terms`), without movers'
+    time parameterisation (every segment starts at time 0)."""
+    return segment_terms(a, b, scene, params, corners)[0]
+
+
+def polygon_terms(poly, scene: Scene, params: CostParams | None = None, corners=None,
+                  active=None):
+    """Per-segment cost of polygons ``(..., K + 2, 2)`` with the vehicle's arrival times.
+
+    Segments are time-parameterised in order (each starts when the previous one ends), which
+    is what the mover penalty needs.
+
+    Returns:
+      ``(costs (..., K + 1), durations (..., K + 1))``.
+    """
+    params = CostParams() if params is None else params
+    a, b = poly[..., :-1, :], poly[..., 1:, :]
+    if not (params.movers and scene.movers.pos.shape[0] > 0):
+        return segment_terms(a, b, scene, params, corners)
+    _, dur = segment_terms(a, b, scene, params._replace(movers=False), corners)
+    t0 = jnp.cumsum(dur, -1) - dur
+    return segment_terms(a, b, scene, params, corners, t0, active)
 
 
 def polygon(waypoints, scene: Scene):
@@ -106,10 +180,11 @@ def path_cost(waypoints, scene: Scene, params: CostParams | None = None):
     Args:
       waypoints: ``(K, 2)`` (or ``(..., K, 2)``) interior waypoints in world coordinates.
       scene: an unbatched :class:`Scene`.
-      params: cost numbers (``Config().cost_params`` gives the planner's).
+      params: cost numbers (``Config().cost_params`` gives the planner's); the default is the
+        length objective with the static-obstacle penalty.
 
     Returns:
-      ``()`` (or ``(...)``) cost: length + weighted obstacle penalty.
+      ``()`` (or ``(...)``) cost: the objective (length, time or energy) plus penalties.
 
     Examples:
       >>> import jax.numpy as jnp, jaxabc
@@ -119,7 +194,7 @@ def path_cost(waypoints, scene: Scene, params: CostParams | None = None):
       True
     """
     poly = polygon(jnp.asarray(waypoints, jnp.result_type(float)), scene)
-    return jnp.sum(segment_costs(poly[..., :-1, :], poly[..., 1:, :], scene, params), -1)
+    return jnp.sum(polygon_terms(poly, scene, params)[0], -1)
 
 
 def path_length(path):

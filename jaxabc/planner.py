@@ -9,18 +9,20 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxabc import clearance, colony, gridsearch, smooth
+from jaxabc import clearance, colony, currents, gridsearch, movers, smooth
 from jaxabc.cost import (
+    OBJECTIVES,
     CostParams,
     path_length,
     polygon,
+    polygon_terms,
     sdf_corners,
     sdf_lookup,
-    segment_costs,
+    segment_terms,
 )
 from jaxabc.scene import Scene
 
-VARIANTS = ("abc",)
+VARIANTS = ("abc", "iabc")
 INITS = ("grid", "uniform", "line")
 
 
@@ -45,7 +47,17 @@ class Config:
       init: ``"grid"`` (default: sources scattered around a shortest 8-connected grid route),
         ``"uniform"`` (the paper's Eq. 2) or ``"line"`` (around the straight start-goal line).
       init_noise: standard deviation (cells) of the largest scatter around the initial route.
-      variant: ``"abc"``, the paper's traditional colony.
+      variant: ``"abc"``, the paper's traditional colony, or ``"iabc"``, the improved colony
+        (see ``docs/algorithm.md``: current correction, screened moving-obstacle penalty,
+        best-guided waypoint moves, scouts around the best source).
+      objective: ``"length"``, ``"time"`` (travel time under the current) or ``"energy"``
+        (``integral |v_tw|^3 dt`` at constant ground speed, :mod:`jaxabc.currents`).
+      max_crab: crab-angle limit in radians (default pi/3, Eq. 17); stretches beyond it, or
+        against a current the vehicle cannot beat, are never part of a feasible path.
+      guide: iabc's best-guided step size (GABC's ``C``).
+      screen_usv, screen_line: iabc's screening thresholds ``d*_obs-USV`` and ``d*_obs-st``
+        (Eq. 8-10), cells.
+      mover_weight, mover_clearance, mover_horizon: iabc's moving-obstacle penalty.
     """
 
     num_sources: int = 32
@@ -63,6 +75,14 @@ class Config:
     init: str = "grid"
     init_noise: float = 0.5
     variant: str = "abc"
+    objective: str = "length"
+    max_crab: float = math.pi / 3
+    guide: float = 1.5
+    screen_usv: float = 5.0
+    screen_line: float = 3.0
+    mover_weight: float = 50.0
+    mover_clearance: float = 0.7
+    mover_horizon: float = 1.0
 
     def __post_init__(self):
         def pos_int(name, lo=1):
@@ -85,18 +105,42 @@ class Config:
             raise ValueError(f"Config.init: {self.init!r} is not one of {INITS}")
         if self.variant not in VARIANTS:
             raise ValueError(f"Config.variant: {self.variant!r} is not one of {VARIANTS}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"Config.objective: {self.objective!r} is not one of {OBJECTIVES}")
+        if not (isinstance(self.max_crab, (int, float)) and 0 < self.max_crab < math.pi / 2):
+            raise ValueError(f"Config.max_crab: must be in (0, pi/2) radians, got "
+                             f"{self.max_crab!r}")
         if not 0.0 <= self.smooth_spread <= 0.5:
             raise ValueError(f"Config.smooth_spread: must be in [0, 0.5], got "
                              f"{self.smooth_spread!r}")
-        for name in ("penalty_weight", "penalty_buffer", "init_noise"):
+        for name in ("penalty_weight", "penalty_buffer", "init_noise", "guide", "screen_usv",
+                     "screen_line", "mover_weight", "mover_clearance", "mover_horizon"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"Config.{name}: expected a finite number >= 0, got {v!r}")
 
     @property
+    def improved(self) -> bool:
+        return self.variant == "iabc"
+
+    @property
     def cost_params(self) -> CostParams:
-        return CostParams(float(self.penalty_weight), float(self.penalty_buffer),
-                          self.penalty_samples)
+        return CostParams(
+            weight=float(self.penalty_weight), buffer=float(self.penalty_buffer),
+            samples=self.penalty_samples, objective=self.objective,
+            # The traditional colony plans geometry only (unless the objective itself is
+            # current-aware); iabc always corrects for the current and the screened movers.
+            currents=self.improved or self.objective != "length",
+            max_crab=float(self.max_crab), movers=self.improved,
+            mover_weight=float(self.mover_weight),
+            mover_clearance=float(self.mover_clearance),
+            mover_horizon=float(self.mover_horizon))
+
+    @property
+    def moves(self) -> colony.Moves:
+        if self.improved:
+            return colony.Moves(group=2, guide=float(self.guide))
+        return colony.Moves()
 
     @property
     def dim(self) -> int:
@@ -122,6 +166,7 @@ class Result(NamedTuple):
     history: jax.Array  # (iterations,) best cost after each iteration
     evaluations: jax.Array  # () int32, cost evaluations the colony counted
     grid_length: jax.Array  # () 8-connected grid route length cell-to-cell (inf: unreachable)
+    travel_time: jax.Array  # () time to sail `path` under the current (inf: a stretch fails)
 
 
 _TRACES = {"solve": 0}
@@ -129,16 +174,30 @@ _TRACES = {"solve": 0}
 CERTIFY = 4
 
 
+def _active_movers(scene: Scene, cfg: Config):
+    """Eq. (8)-(10) screening from the start towards the goal."""
+    return movers.screen(scene.movers, scene.start, scene.goal, cfg.screen_usv, cfg.screen_line)
+
+
 def _path_objective(scene: Scene, cfg: Config) -> colony.Objective:
-    """Path cost with incremental re-evaluation: moving waypoint j changes two segments."""
+    """Path cost with incremental re-evaluation: moving waypoint j changes two segments.
+
+    With time-parameterised mover penalties a move shifts the timing of every later segment,
+    so that case re-evaluates the whole polygon.
+    """
     params = cfg.cost_params
     k = cfg.waypoints
     corners = sdf_corners(scene.sdf)
+    timed = params.movers and scene.movers.pos.shape[0] > 0
+    active = _active_movers(scene, cfg) if timed else None
 
     def full(x):
         poly = polygon(x.reshape(x.shape[0], k, 2), scene)
-        seg = segment_costs(poly[:, :-1], poly[:, 1:], scene, params, corners)  # (S, K + 1)
+        seg, _ = polygon_terms(poly, scene, params, corners, active)  # (S, K + 1)
         return jnp.sum(seg, -1), seg
+
+    if timed:
+        return colony.Objective(full, lambda x, dims, aux: full(x))
 
     def partial(x, dims, seg):
         s = x.shape[0]
@@ -146,8 +205,8 @@ def _path_objective(scene: Scene, cfg: Config) -> colony.Objective:
         v = dims // 2 + 1  # polygon vertex that moved
         rows = jnp.arange(s)
         prev, here, nxt = poly[rows, v - 1], poly[rows, v], poly[rows, v + 1]
-        c = segment_costs(jnp.stack([prev, here], 1), jnp.stack([here, nxt], 1), scene, params,
-                          corners)
+        c, _ = segment_terms(jnp.stack([prev, here], 1), jnp.stack([here, nxt], 1), scene,
+                             params, corners)
         # Select rather than scatter: much cheaper on CPU for these small rows.
         col = jnp.arange(k + 1)[None, :]
         seg = jnp.where(col == (v - 1)[:, None], c[:, :1],
@@ -199,8 +258,14 @@ def _solve(scene: Scene, key, cfg: Config) -> Result:
     k_init, k_run = jax.random.split(key)
     x0, glen, seed = _initial_sources(k_init, scene, cfg, lo, hi)
     state = colony.init(k_init, objective, lo, hi, cfg.num_sources, x0=x0)
+    sampler = None
+    if cfg.improved:
+        # iabc scouts search around the best source instead of the whole box.
+        def sampler(key, st):
+            return st.best_x + cfg.init_noise * jax.random.normal(key, st.best_x.shape)
+
     state, history = colony.run(state, k_run, objective, lo, hi, iterations=cfg.iterations,
-                                limit=cfg.abandon_limit)
+                                limit=cfg.abandon_limit, sampler=sampler, moves=cfg.moves)
 
     # Of the CERTIFY cheapest sources (the best ever seen among them) and the initial seed,
     # take the cheapest whose polygon is certified clear; if none is, the cheapest, which
@@ -215,7 +280,9 @@ def _solve(scene: Scene, key, cfg: Config) -> Result:
     polys = polygon(cand.reshape(-1, k, 2), scene)
     extra = _certify_points(scene.shape)
     poly_clear = clearance.certify(polys, padded, h, w, extra)
-    ok = (poly_clear >= scene.margin) & (poly_clear > 0)
+    sailable = jax.vmap(lambda p: jnp.isfinite(currents.travel_time(
+        p, scene, max_crab=cfg.max_crab, extra=extra)))(polys)
+    ok = (poly_clear >= scene.margin) & (poly_clear > 0) & sailable
     pick = jnp.argmin(jnp.where(ok, costs, jnp.inf))
     pick = jnp.where(jnp.any(ok), pick, jnp.argmin(costs))
     poly = polys[pick]
@@ -224,11 +291,12 @@ def _solve(scene: Scene, key, cfg: Config) -> Result:
         poly, padded, h, w, scene.margin, cfg.smooth, spread=cfg.smooth_spread,
         rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)
     clear = clearance.certify(path, padded, h, w, extra)
-    feasible = (clear >= scene.margin) & (clear > 0)
+    ttime = currents.travel_time(path, scene, max_crab=cfg.max_crab, extra=extra)
+    feasible = (clear >= scene.margin) & (clear > 0) & jnp.isfinite(ttime)
     return Result(
         waypoints=poly, path=path, length=path_length(path), feasible=feasible,
         clearance=clear, cost=costs[pick], history=history,
-        evaluations=state.evaluations, grid_length=glen,
+        evaluations=state.evaluations, grid_length=glen, travel_time=ttime,
     )
 
 

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxabc import clearance
+from jaxabc.movers import Movers
 
 # Lattice points per cell of the signed-distance field used by the differentiable cost.
 SDF_RES = 4
@@ -35,6 +36,9 @@ class Scene(NamedTuple):
     goal: jax.Array  # (2,) float32, world (x, y)
     margin: jax.Array  # () float32, required clearance from blocked cells, in cells
     sdf: jax.Array  # (SDF_RES*H + 1, SDF_RES*W + 1) float32 signed distance, capped at +-2
+    current: jax.Array  # (H, W, 2) float32 water velocity (u east, v north) at cell centres
+    usv_speed: jax.Array  # () float32 through-water speed of the vehicle, cells per unit time
+    movers: Movers  # moving obstacles, (M,)-leading arrays, padded and masked
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -42,7 +46,8 @@ class Scene(NamedTuple):
         return tuple(self.grid.shape[-2:])
 
     @classmethod
-    def from_grid(cls, grid, start, goal, *, margin: float = DEFAULT_MARGIN) -> Scene:
+    def from_grid(cls, grid, start, goal, *, margin: float = DEFAULT_MARGIN, current=None,
+                  usv_speed: float = 1.0, movers: Movers | None = None) -> Scene:
         """Validates the input and builds a scene.
 
         Args:
@@ -51,6 +56,11 @@ class Scene(NamedTuple):
           goal: ``(x, y)`` world coordinates of the goal.
           margin: clearance in cells that a feasible path keeps from every blocked cell and
             from the map border, ``0 <= margin < 1.5``.
+          current: water current: a :class:`jaxabc.currents.Field` (``currents.uniform``,
+            ``currents.from_arrays``, ...), a ``(u, v)`` pair of ``(H, W)`` arrays, an
+            ``(H, W, 2)`` array, or ``None`` for still water.
+          usv_speed: the vehicle's through-water speed, cells per unit time, ``> 0``.
+          movers: moving obstacles (:class:`jaxabc.Movers`), or ``None``.
 
         Returns:
           A :class:`Scene`.
@@ -71,17 +81,72 @@ class Scene(NamedTuple):
         pts = {}
         for name, p in (("start", start), ("goal", goal)):
             pts[name] = _validate_point(name, p, g, margin)
+        cur = _validate_current(current, g.shape)
+        try:
+            speed = float(usv_speed)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"usv_speed: expected a number, got {usv_speed!r}") from e
+        if not math.isfinite(speed) or speed <= 0:
+            raise ValueError(f"usv_speed: must be finite and > 0 cells per unit time, "
+                             f"got {usv_speed!r}")
+        mv = _validate_movers(movers, g)
         return cls(
             grid=jnp.asarray(g),
             start=jnp.asarray(pts["start"], jnp.float32),
             goal=jnp.asarray(pts["goal"], jnp.float32),
             margin=jnp.asarray(margin, jnp.float32),
             sdf=_signed_distance_lattice(jnp.asarray(g)),
+            current=jnp.asarray(cur),
+            usv_speed=jnp.asarray(speed, jnp.float32),
+            movers=Movers(*(jnp.asarray(a) for a in mv)),
         )
 
     def replace(self, **kwargs) -> Scene:
         """Returns a copy with fields replaced (no re-validation; prefer :meth:`from_grid`)."""
         return self._replace(**kwargs)
+
+
+def _validate_current(current, shape) -> np.ndarray:
+    from jaxabc.currents import Field  # local: currents is an optional concept
+
+    h, w = shape
+    if current is None:
+        return np.zeros((h, w, 2), np.float32)
+    if isinstance(current, Field):
+        return current.on_grid(shape)
+    if isinstance(current, (tuple, list)) and len(current) == 2:
+        u, v = (np.asarray(c, np.float32) for c in current)
+        arr = np.stack([u, v], -1) if u.shape == v.shape else None
+    else:
+        arr = np.asarray(current, np.float32)
+    if arr is None or arr.shape != (h, w, 2):
+        raise ValueError(f"current: expected a currents.Field, a (u, v) pair of {(h, w)} "
+                         f"arrays or an {(h, w, 2)} array, got {getattr(arr, 'shape', None)}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("current: values must be finite (use 0 on land)")
+    return arr
+
+
+def _validate_movers(movers, grid) -> Movers:
+    if movers is None:
+        return Movers.none()
+    if not isinstance(movers, Movers):
+        raise ValueError(f"movers: expected a jaxabc.Movers, got {type(movers).__name__}")
+    mv = Movers(*(np.asarray(a) for a in movers))
+    h, w = grid.shape
+    live = mv.mask.astype(bool)
+    p = mv.pos[live]
+    if p.size and (np.any(p[:, 0] < 0) | np.any(p[:, 0] > w) | np.any(p[:, 1] < 0)
+                   | np.any(p[:, 1] > h)):
+        raise ValueError(f"movers: positions must lie in the map x in [0, {w}], y in [0, {h}]")
+    if p.size:
+        d = np.asarray(clearance.point_clearance(jnp.asarray(p), clearance.pad_blocked(grid),
+                                                 h, w))
+        if np.any(d <= 0):
+            i = int(np.argmax(d <= 0))
+            raise ValueError(f"movers: mover at {tuple(p[i])} is inside a blocked cell or on "
+                             "the map border; place movers in free water")
+    return mv
 
 
 def _validate_grid(grid) -> np.ndarray:
@@ -216,6 +281,10 @@ def stack_scenes(scenes: Sequence[Scene]) -> Scene:
         raise ValueError(
             f"scenes: grids have different shapes {sorted(shapes)}; pad them to one shape "
             "with jaxabc.pad_scene(scene, shape) first")
+    # Scenes with different numbers of movers share a batch through masked padding slots.
+    m = max(s.movers.pos.shape[0] for s in scenes)
+    scenes = [s._replace(movers=Movers(*(jnp.asarray(a) for a in Movers(
+        *(np.asarray(a) for a in s.movers)).pad(m)))) for s in scenes]
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scenes)
 
 
@@ -234,6 +303,15 @@ def pad_grid(grid, shape: tuple[int, int]) -> np.ndarray:
 
 
 def pad_scene(scene: Scene, shape: tuple[int, int]) -> Scene:
-    """Pads a single scene's grid to ``shape`` with blocked cells (see :func:`pad_grid`)."""
+    """Pads a single scene's grid to ``shape`` with blocked cells (see :func:`pad_grid`).
+
+    The current is extended with still water; movers keep their world positions.
+    """
+    h, w = scene.shape
+    th, tw = shape
+    cur = np.pad(np.asarray(scene.current), ((th - h, 0), (0, tw - w), (0, 0))) \
+        if th >= h and tw >= w else None
     return Scene.from_grid(pad_grid(np.asarray(scene.grid), shape), np.asarray(scene.start),
-                           np.asarray(scene.goal), margin=float(scene.margin))
+                           np.asarray(scene.goal), margin=float(scene.margin), current=cur,
+                           usv_speed=float(scene.usv_speed),
+                           movers=Movers(*(np.asarray(a) for a in scene.movers)))

@@ -266,7 +266,7 @@ def test_scout_does_nothing_at_or_below_limit(key, limit):
 def test_scout_uses_sampler(key):
     st = _hand_state(key, [0, 0, 0, 0, 40, 0, 0, 0, 0, 0])
     target = jnp.array([1.0, 2.0, 3.0, 99.0])
-    new = _np(colony.scout(st, key, sphere, LO, HI, limit=5, sampler=lambda k: target))
+    new = _np(colony.scout(st, key, sphere, LO, HI, limit=5, sampler=lambda k, st: target))
     np.testing.assert_array_equal(new.sources[4], [1.0, 2.0, 3.0, 5.0])  # clipped
     assert new.costs[4] == pytest.approx(0 + 1 + 4 + 16)
 

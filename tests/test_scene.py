@@ -172,8 +172,11 @@ def test_margin_check_is_not_overly_strict():
     # The same points as in the margin failures above are accepted with a smaller margin.
     Scene.from_grid(G, (3.05, 2.5), (3.05, 3.05), margin=0.04)
     Scene.from_grid(G, (0.05, 0.5), OK_GOAL, margin=0.05)
-    # Map corners / edges are inside the map (closed), allowed with margin 0.
-    s = Scene.from_grid(G, (0.0, 0.0), (5.0, 5.0), margin=0.0)
+    # With margin 0 a point must still not touch the border or a blocked cell (a path from it
+    # could never be certified), but anything strictly inside free water is accepted.
+    with pytest.raises(ValueError, match="start"):
+        Scene.from_grid(G, (0.0, 0.0), (5.0, 5.0), margin=0.0)
+    s = Scene.from_grid(G, (0.01, 0.01), (4.99, 4.99), margin=0.0)
     assert float(s.margin) == 0.0
     s = Scene.from_grid(np.zeros((6, 6), bool), (3.0, 3.0), (2.6, 3.4), margin=1.49)
     assert float(s.margin) == pytest.approx(1.49)
