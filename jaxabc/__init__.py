@@ -1,6 +1,18 @@
 """jaxabc: JAX-accelerated, vectorised Artificial Bee Colony path planning for USVs."""
 
-from jaxabc import clearance, colony, cost, currents, gridsearch, io, movers, scenes, smooth
+from jaxabc import (
+    avoidance,
+    clearance,
+    colony,
+    cost,
+    currents,
+    gridsearch,
+    io,
+    movers,
+    scenes,
+    smooth,
+)
+from jaxabc.avoidance import AvoidParams, Rollout, simulate
 from jaxabc.cost import CostParams, path_cost, path_length
 from jaxabc.currents import travel_time
 from jaxabc.movers import Movers
@@ -17,13 +29,16 @@ from jaxabc.scene import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "AvoidParams",
     "Config",
     "CostParams",
     "Movers",
     "Result",
+    "Rollout",
     "Scene",
     "clearance",
     "colony",
+    "avoidance",
     "cost",
     "currents",
     "gridsearch",
@@ -35,6 +50,7 @@ __all__ = [
     "path_length",
     "scenes",
     "serial_to_xy",
+    "simulate",
     "smooth",
     "solve",
     "solve_batch",

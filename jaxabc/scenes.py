@@ -183,3 +183,48 @@ def random_batch(key, n: int, shape=(20, 20), density=(0.1, 0.3), **kwargs) -> S
         dens = np.asarray(jax.random.uniform(kd, (n,), minval=lo, maxval=hi))
     return stack_scenes([random(k, shape, float(d), **kwargs)
                          for k, d in zip(keys, dens, strict=True)])
+
+
+_MOVER_COUNTS = (4, 5, 6, 3)
+
+
+def paper_movers(i: int, *, key=None, radius: float = 0.3, step: float = 0.3,
+                 turn_time: float = 2.0, margin: float = DEFAULT_MARGIN, current=None,
+                 usv_speed: float = 1.0) -> Scene:
+    """Built-in environment ``i`` with 3-6 random-walk movers (like the red obstacles of the
+    paper's Figs. 18-21) placed in free water near the start-goal diagonal.
+
+    Args:
+      i: environment 1..4 (with 4, 5, 6 and 3 movers).
+      key: draws the movers' initial directions; default ``jax.random.key(i)``.
+      radius, step, turn_time: of :meth:`jaxabc.Movers.random_walk`.
+    """
+    from jaxabc.movers import Movers
+
+    g = paper_grid(i)
+    h, w = g.shape
+    start, goal = np.array([0.5, h - 0.5]), np.array([w - 0.5, 0.5])
+    rng = np.random.default_rng(1000 + i)
+    rows, cols = np.nonzero(~g)
+    centres = np.stack([cols + 0.5, h - rows - 0.5], -1)
+    d = goal - start
+    line = np.abs(d[0] * (centres[:, 1] - start[1]) - d[1] * (centres[:, 0] - start[0]))
+    line = line / np.linalg.norm(d)
+    # Free on all four sides, so a random walker has room to move.
+    gp = np.pad(g, 1, constant_values=True)
+    open4 = ~(gp[rows, cols + 1] | gp[rows + 2, cols + 1] | gp[rows + 1, cols]
+              | gp[rows + 1, cols + 2])
+    ok = ((line < 3.0) & open4 & (np.linalg.norm(centres - start, axis=1) > 4)
+          & (np.linalg.norm(centres - goal, axis=1) > 4))
+    cand = centres[ok][rng.permutation(int(ok.sum()))]
+    chosen = []
+    for c in cand:
+        if all(np.linalg.norm(c - q) > 3.0 for q in chosen):
+            chosen.append(c)
+        if len(chosen) == _MOVER_COUNTS[i - 1]:
+            break
+    key = jax.random.key(i) if key is None else key
+    mv = Movers.random_walk(np.array(chosen), radius=radius, step=step, turn_time=turn_time,
+                            key=key)
+    return Scene.from_grid(g, start, goal, margin=margin, current=current,
+                           usv_speed=usv_speed, movers=mv)

@@ -1,0 +1,400 @@
+"""Executing a plan among moving obstacles: the paper's avoidance rules in a time-stepped,
+vmappable simulation (§3.2.3, Eq. 11-16, Figs. 4-5).
+
+The vehicle follows the planned path at ``scene.usv_speed`` through the water, with the
+heading correction of :mod:`jaxabc.currents` (so the current changes its speed over ground),
+while the movers move (:func:`jaxabc.movers.advance`). Every step, for each mover within the
+safety distance, the rules look at
+
+* the conflict point ``P`` of the mover's ray (Eq. 11) and the vehicle's line ``L_st`` to its
+  local target (Eq. 8), Eq. (12);
+* the times each party needs to reach ``P`` with acceleration, Eq. (13)-(16);
+* whether the mover is to the side, ahead in the same direction, or ahead coming towards us,
+
+and pick one action per step (highest priority first):
+
+=========  ===============================================================================
+code       rule
+=========  ===============================================================================
+0 keep     nothing within the safety distance, or the same speed as a mover ahead
+1 slow     a crossing mover reaches ``P`` first (``t_obs < t_usv``): decelerate in advance
+2 stop     a crossing mover reaches ``P`` first and is very close; or a slower mover ahead
+           in the same direction with no room to pass (Fig. 5, case 2)
+3 speed    the vehicle reaches ``P`` first (``t_usv < t_obs``), or a mover closes in from
+           the side or behind: accelerate out of its way
+4 aside    a slower mover ahead with room to pass (Fig. 5, case 3), or a mover coming
+           head-on: step aside onto a parallel track, accelerating past
+5 back     a mover coming head-on with no room to step aside: back off along the path
+=========  ===============================================================================
+
+Once no rule asks for it, the vehicle returns to its track and its nominal speed.
+
+**Safety check.** Before a rule acts, its outcome is predicted over a short horizon (the
+vehicle on its line at the rule's speed; constant-velocity movers extrapolated, random walkers
+in each of their five possible headings). If the worst predicted approach would come within
+``buffer`` of a mover's radius, the candidate action (keep, slow, stop, speed, back, or aside
+left/right at three speeds) with the largest predicted separation acts instead.
+The paper's rules use only the times to the conflict point, which cannot see a mover that is
+already on the vehicle's line, nor a bend of the path ahead; this check covers both.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxabc import clearance
+from jaxabc import currents as _cur
+from jaxabc import movers as _mov
+
+RULES = ("keep", "slow", "stop", "speed", "aside", "back")
+KEEP, SLOW, STOP, SPEED, ASIDE, BACK = range(6)
+_PRIORITY = jnp.array([0, 2, 5, 1, 3, 4])  # by code: stop > back > aside > slow > speed > keep
+
+
+class AvoidParams(NamedTuple):
+    """Numbers of the avoidance rules (static)."""
+
+    safe_distance: float = 2.0  # movers closer than this (cells) are considered
+    stop_distance: float = 1.0  # a crossing mover this close and first at P: stop
+    lane: float = 0.6  # extra half-width beyond the mover's radius of the vehicle's lane
+    slow_factor: float = 0.4  # speed fraction when decelerating
+    fast_factor: float = 1.5  # speed fraction when accelerating (through-water limit)
+    accel: float = 2.0  # a_USV of Eq. (13), cells per unit time squared
+    aside_offset: float = 0.9  # how far to step aside (cells)
+    aside_speed: float = 0.8  # lateral speed while stepping aside / returning
+    lookahead: float = 3.0  # local target of L_st: this far ahead along the path
+    same_direction: float = 0.7  # cos of the angle for "same" / "opposite" direction
+    horizon: float = 1.5  # time over which an action's closest approach is predicted
+    buffer: float = 0.35  # predicted separation beyond a mover's radius that counts as safe
+
+
+class Rollout(NamedTuple):
+    """One simulated execution (a pytree; vmapped rollouts carry a leading axis)."""
+
+    usv: jax.Array  # (T, 2) vehicle positions after each step
+    movers: jax.Array  # (T, M, 2) mover positions after each step
+    rule: jax.Array  # (T,) int32 rule that acted (see RULES)
+    speed: jax.Array  # (T,) speed factor commanded (1 = nominal)
+    reached: jax.Array  # () bool, arrived at the goal
+    collided: jax.Array  # () bool, separation below a mover's radius at a step before arrival
+    arrival_time: jax.Array  # () time of arrival (inf if not reached)
+    min_separation: jax.Array  # () smallest vehicle-mover distance minus that mover's radius
+    min_clearance: jax.Array  # () smallest clearance from the static obstacles
+
+
+def _along(path, cum, sigma):
+    """Point and unit tangent at arc length ``sigma`` of a polyline."""
+    m = path.shape[0]
+    i = jnp.clip(jnp.searchsorted(cum, sigma, side="right") - 1, 0, m - 2)
+    seg = path[i + 1] - path[i]
+    ln = jnp.maximum(cum[i + 1] - cum[i], 1e-9)
+    t = jnp.clip((sigma - cum[i]) / ln, 0.0, 1.0)
+    return path[i] + t * seg, seg / ln
+
+
+def time_to_point(s, v, a):
+    """Eq. (13)/(14): time to cover ``s`` from speed ``v`` with acceleration ``a`` (a=0 ok)."""
+    v = jnp.maximum(v, 1e-6)
+    with_a = (jnp.sqrt(jnp.maximum(2 * a * s + v * v, 0.0)) - v) / jnp.where(a > 0, a, 1.0)
+    return jnp.where(a > 0, with_a, s / v)
+
+
+def conflict_point(p, e, m, vm):
+    """Eq. (11)-(12): where the mover's ray ``m + beta * vm/|vm|`` meets the vehicle's line
+    ``p + alpha * e`` (both ahead: ``alpha, beta >= 0``).
+
+    Written with cross products instead of slopes (``tan theta_obs``, ``k_st``), which are
+    undefined for vertical motion.
+
+    Returns:
+      ``(P, S_usv, S_obs, valid)``; Eq. (15)-(16) distances from each party to ``P``.
+    """
+    speed = jnp.sqrt(jnp.sum(vm * vm, -1))
+    u = vm / jnp.maximum(speed, 1e-9)[..., None]
+
+    def cross(a, b):
+        return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+    rel = m - p
+    den = cross(e, u)
+    ok = jnp.abs(den) > 1e-6
+    safe = jnp.where(ok, den, 1.0)
+    alpha = cross(rel, u) / safe
+    beta = cross(rel, e) / safe
+    valid = ok & (alpha >= 0) & (beta >= 0) & (speed > 1e-6)
+    pt = p + alpha[..., None] * e
+    s_usv = jnp.sqrt(jnp.sum((p - pt) ** 2, -1))  # Eq. (16)
+    s_obs = jnp.sqrt(jnp.sum((m - pt) ** 2, -1))  # Eq. (15)
+    return pt, s_usv, s_obs, valid
+
+
+def decide(p, e, v_usv, m, vm, radius, live, room_left, room_right, params: AvoidParams):
+    """The rules for one step.
+
+    Args:
+      p, e: vehicle position and unit direction of travel.
+      v_usv: its current speed over ground.
+      m, vm, radius, live: ``(M, ...)`` mover positions, velocities, radii, mask.
+      room_left, room_right: whether stepping aside to that side keeps the static margin.
+
+    Returns:
+      ``(rule, side)``: the rule code and, for ``aside``, +1 (left) or -1 (right).
+    """
+    rel = m - p
+    d = jnp.sqrt(jnp.sum(rel * rel, -1))
+    near = live & (d < params.safe_distance)
+    vms = jnp.sqrt(jnp.sum(vm * vm, -1))
+    ahead_dist = rel @ e
+    lateral = rel[..., 0] * e[1] * -1 + rel[..., 1] * e[0]  # > 0: mover on the left
+    ahead = ahead_dist > 0
+    in_lane = jnp.abs(lateral) < radius + params.lane
+    along = (vm @ e) / jnp.maximum(vms, 1e-9)
+    same = ahead & in_lane & (along > params.same_direction) & (vms > 1e-6)
+    head_on = ahead & in_lane & (along < -params.same_direction) & (vms > 1e-6)
+    _, s_usv, s_obs, crossing = conflict_point(p, e, m, vm)
+    t_usv = time_to_point(s_usv, v_usv, params.accel)  # Eq. (13)
+    t_obs = time_to_point(s_obs, vms, 0.0)  # Eq. (14), movers do not accelerate
+    closing = jnp.sum(vm * -rel, -1) > 0  # mover moves towards the vehicle
+    side = jnp.where(lateral > 0, -1.0, 1.0)  # away from the mover
+
+    room_away = jnp.where(side > 0, room_left, room_right)
+    v_along = vms * along
+    faster = v_usv > v_along + 0.05
+    rule = jnp.full(m.shape[:1], KEEP, jnp.int32)
+    # Same direction ahead (Fig. 5): equal speed -> keep; faster -> pass if room, else stop.
+    rule = jnp.where(same & faster, jnp.where(room_away, ASIDE, STOP), rule)
+    # Head-on: step aside, or back off when boxed in.
+    rule = jnp.where(head_on, jnp.where(room_away, ASIDE, BACK), rule)
+    # Crossing from the left or right (Fig. 4).
+    obs_first = t_obs < t_usv
+    cross_rule = jnp.where(obs_first, jnp.where(d < params.stop_distance, STOP, SLOW), SPEED)
+    rule = jnp.where(~same & ~head_on & crossing & ahead, cross_rule, rule)
+    # A mover closing in from the side or from behind: get out of its way.
+    rule = jnp.where(~same & ~head_on & ~(crossing & ahead) & closing, SPEED, rule)
+    rule = jnp.where(near, rule, KEEP)
+    pr = jnp.where(near, _PRIORITY[rule], -1)
+    worst = jnp.argmax(pr)
+    chosen = jnp.where(jnp.any(near), rule[worst], KEEP)
+    return chosen, side[worst]
+
+
+# Candidate actions for the safety check: (rule code, speed factor, lateral side).
+def _actions(params: AvoidParams):
+    f, sl = params.fast_factor, params.slow_factor
+    acts = [(KEEP, 1.0, 0.0), (SLOW, sl, 0.0), (STOP, 0.0, 0.0), (SPEED, f, 0.0),
+            (BACK, -0.5, 0.0)]
+    for side in (1.0, -1.0):
+        acts += [(ASIDE, f, side), (ASIDE, 1.0, side), (ASIDE, sl, side)]
+    codes, ks, sides = (jnp.array(c) for c in zip(*acts, strict=True))
+    return codes.astype(jnp.int32), ks, sides
+
+
+def _action_factor(code, params: AvoidParams):
+    return jnp.select([code == SLOW, code == STOP, code == SPEED, code == ASIDE, code == BACK],
+                      [params.slow_factor, 0.0, params.fast_factor, params.fast_factor, -0.5],
+                      1.0)
+
+
+def predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, live, walk,
+                         speed, params: AvoidParams):
+    """Worst predicted approach (minus radius) of each candidate action over the horizon.
+
+    The vehicle is extrapolated *along its path* (``track(sigma, offset) -> point``) with the
+    action's speed factor reached at the acceleration limit, stepping aside at
+    ``aside_speed`` up to ``aside_offset`` (or drifting back to the track). Constant-velocity
+    movers are extrapolated; a random walker may keep its heading or turn to any of the four
+    compass directions, and the closest of those five futures counts.
+
+    Returns:
+      ``(A,)`` separations for the actions of :func:`_actions`.
+    """
+    codes, ks, sides = _actions(params)
+    n_tau = 7
+    tau = jnp.linspace(0.0, params.horizon, n_tau)
+    dt = tau[1] - tau[0]
+    rate = params.accel / jnp.maximum(v0, 1e-6)
+    k_t = k_now + jnp.clip(ks[:, None] - k_now, -rate * tau, rate * tau)  # (A, n_tau)
+    dist = jnp.concatenate([jnp.zeros((ks.shape[0], 1)), jnp.cumsum(
+        0.5 * (k_t[:, 1:] + k_t[:, :-1]) * s_nom * dt, 1)], 1)
+    lat_step = params.aside_speed * tau
+    off_aside = jnp.clip(offset + sides[:, None] * lat_step, -params.aside_offset,
+                         params.aside_offset)
+    off_back = offset - jnp.clip(offset, -lat_step, lat_step)
+    off = jnp.where(sides[:, None] != 0, off_aside, off_back[None])
+    q = jax.vmap(jax.vmap(track))(sigma + dist, off)  # (A, n_tau, 2)
+    compass = jnp.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
+    hyp = jnp.concatenate([vm[:, None], compass[None] * speed[:, None, None]], 1)  # (M, 5, 2)
+    hyp = jnp.where(walk[:, None, None], hyp, vm[:, None])
+    mpred = m[None, :, None] + tau[:, None, None, None] * hyp[None]  # (n_tau, M, 5, 2)
+    d = jnp.sqrt(jnp.sum((q[:, :, None, None, :] - mpred[None]) ** 2, -1))
+    d = d - radius[:, None]
+    d = jnp.where(live[:, None], d, jnp.inf)  # (A, n_tau, M, 5)
+    return jnp.min(d, (1, 2, 3))
+
+
+def decide_safe(p, e, s_nom, k_now, m, vm, radius, live, walk, speed, room_left, room_right,
+                can_back, track, sigma, offset, v0, prev, params: AvoidParams):
+    """The paper's rule, checked against the predicted closest approach.
+
+    The rule of :func:`decide` acts if its predicted separation keeps ``buffer``; otherwise
+    the candidate action with the largest predicted separation acts instead (its code is
+    what the rollout records).
+
+    ``prev`` is the index of the action taken at the previous step: it gets a small bonus, so
+    the vehicle sticks to an evasive manoeuvre instead of dithering between two.
+
+    Returns:
+      ``(rule, speed_factor, side, action_index)``.
+    """
+    rule, side = decide(p, e, k_now * s_nom, m, vm, radius, live, room_left, room_right,
+                        params)
+    near = live & (jnp.sqrt(jnp.sum((m - p) ** 2, -1)) < params.safe_distance)
+    sep = predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, near,
+                               walk, speed, params)
+    codes, ks, sides = _actions(params)
+    valid = jnp.where(sides > 0, room_left, jnp.where(sides < 0, room_right, True))
+    valid = valid & ((codes != BACK) | can_back)
+    default_k = _action_factor(codes, params)
+    match = (codes == rule) & ((codes != ASIDE) | (sides == side)) & (ks == default_k)
+    rule_sep = jnp.max(jnp.where(match & valid, sep, -jnp.inf))
+    # Among equally safe actions prefer progress (a small bonus by speed factor).
+    score = jnp.minimum(sep, params.buffer + 0.5) + 0.01 * ks
+    score = score + jnp.where(jnp.arange(codes.shape[0]) == prev, 0.1, 0.0)
+    score = jnp.where(valid, score, -jnp.inf)
+    best = jnp.argmax(score)
+    ok = rule_sep >= params.buffer
+    rule_idx = jnp.argmax(jnp.where(match & valid, sep, -jnp.inf))
+    return (jnp.where(ok, rule, codes[best]),
+            jnp.where(ok, _action_factor(rule, params), ks[best]),
+            jnp.where(ok, side, sides[best]),
+            jnp.where(ok, rule_idx, best))
+
+
+class _State(NamedTuple):
+    sigma: jax.Array  # () arc length along the path
+    offset: jax.Array  # () lateral offset (left positive)
+    k: jax.Array  # () speed factor
+    pos: jax.Array  # (M, 2) movers
+    vel: jax.Array  # (M, 2)
+    t: jax.Array  # () time
+    arrived: jax.Array  # () time of arrival or inf
+    prev: jax.Array  # () int32 index of the last candidate action taken
+
+
+def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
+             rules: bool = True, params: AvoidParams | None = None) -> Rollout:
+    """Simulates the vehicle following a planned path among the scene's movers.
+
+    Args:
+      scene: an unbatched :class:`jaxabc.Scene` (its movers, current and speed).
+      result: a :class:`jaxabc.Result` (its ``path``) or a path array ``(M, 2)``.
+      key: PRNG key for the movers' random walk; ``jax.vmap`` over keys for Monte Carlo.
+      dt: time step.
+      steps: number of steps (static); default ``4 (H + W) / dt``, enough for a vehicle of
+        unit speed to cross the map twice.
+      rules: apply the avoidance rules (``False``: follow the path blindly).
+      params: :class:`AvoidParams`.
+
+    Returns:
+      A :class:`Rollout`.
+    """
+    params = AvoidParams() if params is None else params
+    path = result.path if hasattr(result, "path") else jnp.asarray(result)
+    h, w = scene.grid.shape[-2:]
+    if steps is None:
+        steps = int(round(4 * (h + w) / dt))
+    padded = clearance.pad_blocked(scene.grid)
+    seg = jnp.sqrt(jnp.sum(jnp.diff(path, axis=0) ** 2, -1))
+    cum = jnp.concatenate([jnp.zeros(1, seg.dtype), jnp.cumsum(seg)])
+    total = cum[-1]
+    mv = scene.movers
+    v0 = scene.usv_speed
+
+    def clear_at(q):
+        return clearance.point_clearance(q, padded, h, w)
+
+    def body(st: _State, k):
+        pos, vel = _mov.advance(st.pos, st.vel, mv, k, dt, padded, h, w)
+        base, e = _along(path, cum, st.sigma)
+        n = jnp.stack([-e[1], e[0]])
+        p = base + st.offset * n
+        c = _cur.current_at(p, scene.current)
+        s_nom, _, _ = _cur.motion(e, c, v0)
+        s_nom = jnp.where(jnp.isfinite(s_nom), jnp.maximum(s_nom, 0.0), 0.0)
+        s_fast, _, _ = _cur.motion(e, c, params.fast_factor * v0)
+        s_fast = jnp.where(jnp.isfinite(s_fast), jnp.maximum(s_fast, s_nom), s_nom)
+        arrived = jnp.isfinite(st.arrived)
+        if rules and mv.pos.shape[0] > 0:
+            def room(side):
+                q = base + jnp.clip(st.offset + side * params.aside_offset,
+                                    -params.aside_offset, params.aside_offset) * n
+                return clear_at(q) >= scene.margin
+            def track(sig, off):
+                b, ee = _along(path, cum, jnp.clip(sig, 0.0, total))
+                return b + off * jnp.stack([-ee[1], ee[0]])
+
+            rule, target, side, act = decide_safe(
+                p, e, s_nom, st.k, pos, vel, mv.radius, mv.mask, mv.walk, mv.speed,
+                room(1.0), room(-1.0), st.sigma > 0.05, track, st.sigma, st.offset, v0,
+                st.prev, params)
+        else:
+            rule, target, side = jnp.asarray(KEEP), jnp.asarray(1.0), jnp.asarray(0.0)
+            act = jnp.asarray(0)
+        rule = jnp.where(arrived, KEEP, rule)
+        target = jnp.where(arrived, 1.0, target)
+        dk = params.accel * dt / jnp.maximum(v0, 1e-6)
+        k_new = st.k + jnp.clip(target - st.k, -dk, dk)
+        # Lateral motion: step aside, or drift back to the track; never into the margin.
+        lat_target = jnp.where(rule == ASIDE, side * params.aside_offset, 0.0)
+        step = params.aside_speed * dt
+        off_new = st.offset + jnp.clip(lat_target - st.offset, -step, step)
+        speed_ground = jnp.where(k_new > 1.0, s_nom + (k_new - 1.0) / (params.fast_factor - 1.0)
+                                 * (s_fast - s_nom), k_new * s_nom)
+        sigma_new = jnp.clip(st.sigma + speed_ground * dt, 0.0, total)
+        # Off the track, keep the static margin: if the offset position is not clear, move
+        # back towards the track instead (no jumps), and if even that is not clear, hold the
+        # position along the track while returning.
+        back = st.offset - jnp.clip(st.offset, -step, step)
+
+        def pos_at(sig, off):
+            b, ee = _along(path, cum, sig)
+            return b + off * jnp.stack([-ee[1], ee[0]])
+
+        ok1 = clear_at(pos_at(sigma_new, off_new)) >= scene.margin
+        ok2 = clear_at(pos_at(sigma_new, back)) >= scene.margin
+        off_new = jnp.where(ok1, off_new, back)
+        sigma_new = jnp.where(ok1 | ok2, sigma_new, st.sigma)
+        sigma_new = jnp.where(arrived, total, sigma_new)
+        base_new, e_new = _along(path, cum, sigma_new)
+        n_new = jnp.stack([-e_new[1], e_new[0]])
+        t_new = st.t + dt
+        done = (sigma_new >= total - 1e-4) & (jnp.abs(off_new) < 1e-3)
+        arrived_t = jnp.where(arrived, st.arrived, jnp.where(done, t_new, jnp.inf))
+        q = base_new + off_new * n_new
+        q = jnp.where(jnp.isfinite(arrived_t), path[-1], q)
+        new = _State(sigma_new, off_new, k_new, pos, vel, t_new, arrived_t,
+                     act.astype(jnp.int32))
+        return new, (q, pos, rule.astype(jnp.int32), k_new)
+
+    init = _State(jnp.asarray(0.0, path.dtype), jnp.asarray(0.0, path.dtype),
+                  jnp.asarray(1.0, path.dtype), mv.pos, mv.vel, jnp.asarray(0.0, path.dtype),
+                  jnp.asarray(jnp.inf, path.dtype), jnp.asarray(0, jnp.int32))
+    final, (usv, mpos, rule, k) = jax.lax.scan(body, init, jax.random.split(key, steps))
+    # The mission ends on arrival: separations count up to and including that step.
+    t_steps = dt * (jnp.arange(steps) + 1)
+    underway = t_steps <= final.arrived + 0.5 * dt
+    if mv.pos.shape[0] > 0:
+        sep = jnp.sqrt(jnp.sum((usv[:, None, :] - mpos) ** 2, -1)) - mv.radius
+        sep = jnp.where(mv.mask[None] & underway[:, None], sep, jnp.inf)
+        min_sep = jnp.min(sep)
+    else:
+        min_sep = jnp.asarray(jnp.inf, path.dtype)
+    return Rollout(
+        usv=usv, movers=mpos, rule=rule, speed=k,
+        reached=jnp.isfinite(final.arrived), collided=min_sep < 0,
+        arrival_time=final.arrived, min_separation=min_sep,
+        min_clearance=jnp.min(clear_at(usv)),
+    )
