@@ -232,10 +232,9 @@ def _initial_sources(key, scene: Scene, cfg: Config, lower, upper):
             return sdf_lookup(p, scene.sdf, h) >= thresh
 
         base = jnp.where(ok, gridsearch.string_pull(route, is_clear, k), line)
+        glen = jnp.where(ok, glen, jnp.inf)
     else:
         base, glen = line, jnp.asarray(jnp.inf)
-    if cfg.init == "grid":
-        glen = jnp.where(ok, glen, jnp.inf)
     sigma = cfg.init_noise * jnp.arange(s) / max(s - 1, 1)
     noise = jax.random.normal(key, (s, k, 2)) * sigma[:, None, None]
     x0 = (base[None] + noise).reshape(s, 2 * k)
@@ -246,6 +245,11 @@ def _certify_points(shape) -> int:
     """Points added for certification: pieces stay <= 1 cell for paths up to 3 (H + W) long;
     longer paths are reported infeasible (conservatively) rather than checked less densely."""
     return 3 * (shape[0] + shape[1])
+
+
+def _certified(clear, margin):
+    """A certified clearance passes when it keeps the margin and does not touch (margin 0)."""
+    return (clear >= margin) & (clear > 0)
 
 
 def _solve(scene: Scene, key, cfg: Config) -> Result:
@@ -282,7 +286,7 @@ def _solve(scene: Scene, key, cfg: Config) -> Result:
     poly_clear = clearance.certify(polys, padded, h, w, extra)
     sailable = jax.vmap(lambda p: jnp.isfinite(currents.travel_time(
         p, scene, max_crab=cfg.max_crab, extra=extra)))(polys)
-    ok = (poly_clear >= scene.margin) & (poly_clear > 0) & sailable
+    ok = _certified(poly_clear, scene.margin) & sailable
     pick = jnp.argmin(jnp.where(ok, costs, jnp.inf))
     pick = jnp.where(jnp.any(ok), pick, jnp.argmin(costs))
     poly = polys[pick]
@@ -292,7 +296,7 @@ def _solve(scene: Scene, key, cfg: Config) -> Result:
         rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)
     clear = clearance.certify(path, padded, h, w, extra)
     ttime = currents.travel_time(path, scene, max_crab=cfg.max_crab, extra=extra)
-    feasible = (clear >= scene.margin) & (clear > 0) & jnp.isfinite(ttime)
+    feasible = _certified(clear, scene.margin) & jnp.isfinite(ttime)
     return Result(
         waypoints=poly, path=path, length=path_length(path), feasible=feasible,
         clearance=clear, cost=costs[pick], history=history,
