@@ -46,8 +46,9 @@ def _neighbourhood(centres, padded, height):
     rows = row[..., None, None] + _OFF[:, None]  # (..., 5, 1)
     cols = col[..., None, None] + _OFF[None, :]  # (..., 1, 5)
     rows, cols = jnp.broadcast_arrays(rows, cols)
-    rows = rows.reshape(rows.shape[:-2] + (-1,))
-    cols = cols.reshape(cols.shape[:-2] + (-1,))
+    n = (2 * RADIUS + 1) ** 2  # explicit, so that empty batches reshape too
+    rows = rows.reshape(rows.shape[:-2] + (n,))
+    cols = cols.reshape(cols.shape[:-2] + (n,))
     pr = jnp.clip(rows + PAD, 0, padded.shape[0] - 1)
     pc = jnp.clip(cols + PAD, 0, padded.shape[1] - 1)
     blocked = padded[pr, pc]

@@ -121,6 +121,8 @@ def advance(pos, vel, movers: Movers, key, dt, padded, height: int, width: int):
       ``(pos, vel)`` after the step.
     """
     m = pos.shape[0]
+    if m == 0:
+        return pos, vel
     kt, kd = jax.random.split(key)
     turn = jax.random.uniform(kt, (m,)) < dt / jnp.maximum(movers.turn_time, 1e-6)
     d = jax.random.randint(kd, (m,), 0, 4)
