@@ -97,9 +97,10 @@ def _along(path, cum, sigma):
 
 def time_to_point(s, v, a):
     """Eq. (13)/(14): time to cover ``s`` from speed ``v`` with acceleration ``a`` (a=0 ok)."""
+    # (sqrt(2as + v^2) - v) / a, rearranged so that it stays accurate as a -> 0 (and equals
+    # s / v at a = 0) instead of cancelling catastrophically in float32.
     v = jnp.maximum(v, 1e-6)
-    with_a = (jnp.sqrt(jnp.maximum(2 * a * s + v * v, 0.0)) - v) / jnp.where(a > 0, a, 1.0)
-    return jnp.where(a > 0, with_a, s / v)
+    return 2 * s / (jnp.sqrt(jnp.maximum(2 * a * s + v * v, 0.0)) + v)
 
 
 def conflict_point(p, e, m, vm):

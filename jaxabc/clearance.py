@@ -211,15 +211,19 @@ def certify(path, padded, height, width, extra: int):
     return jnp.min(polyline_clearance(dense, padded, height, width), -1)
 
 
-def lipschitz_clearance(path, padded, height, width):
-    """Cheap lower bound of each segment's clearance: ``(d_a + d_b - length) / 2``.
+def lipschitz_clearance(path, padded, height, width, *, samples: int = 4):
+    """Cheap lower bound of each segment's clearance from point samples.
 
-    Clearance is 1-Lipschitz, so along a segment it is at least ``d_a - |p - a|`` and
-    ``d_b - |p - b|``; the bound is tight for short segments far from obstacles.
+    Each segment is sampled at ``samples`` midpoints; clearance is 1-Lipschitz and every
+    point of the segment is within ``length / (2 samples)`` of a sample, so
+    ``min(sample clearances) - length / (2 samples)`` is a lower bound.
 
     Returns:
       ``(..., M - 1)`` per-segment lower bounds.
     """
-    d = point_clearance(path, padded, height, width)
-    length = jnp.sqrt(jnp.sum(jnp.diff(path, axis=-2) ** 2, -1))
-    return 0.5 * (d[..., :-1] + d[..., 1:] - length)
+    a, b = path[..., :-1, :], path[..., 1:, :]
+    t = (jnp.arange(samples, dtype=path.dtype) + 0.5) / samples
+    pts = a[..., None, :] + t[:, None] * (b - a)[..., None, :]
+    d = jnp.min(point_clearance(pts, padded, height, width), -1)
+    length = jnp.sqrt(jnp.sum((b - a) ** 2, -1))
+    return d - length / (2 * samples)

@@ -1,0 +1,318 @@
+"""Collision avoidance among moving obstacles: the conflict point (Eq. 11-12, 15-16), the times
+to it (Eq. 13-14), the rule choice of decide() on hand-built situations, and simulate()
+rollouts (shapes, arrival, separation recomputed from the rollout arrays, head-on and crossing
+encounters with and without the rules, Monte Carlo over keys)."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxabc
+from jaxabc import avoidance, currents
+from jaxabc.avoidance import ASIDE, BACK, KEEP, RULES, SLOW, SPEED, STOP, AvoidParams
+from jaxabc.movers import Movers
+
+try:
+    from . import reference as ref
+except ImportError:  # tests/ is not a package: pytest puts tests/ itself on sys.path
+    import reference as ref
+
+DT = 0.1
+PARAMS = AvoidParams()
+
+conflict_point = jax.jit(avoidance.conflict_point)
+time_to_point = jax.jit(avoidance.time_to_point)
+_decide = jax.jit(avoidance.decide, static_argnums=9)
+simulate = jax.jit(avoidance.simulate, static_argnames=("dt", "steps", "rules", "params"))
+
+
+def decide(m, vm, *, p=(0.0, 0.0), e=(1.0, 0.0), v=1.0, radius=0.3, live=None, left=True,
+           right=True):
+    m = jnp.asarray(m, jnp.float32).reshape(-1, 2)
+    vm = jnp.asarray(vm, jnp.float32).reshape(-1, 2)
+    n = m.shape[0]
+    live = jnp.ones(n, bool) if live is None else jnp.asarray(live)
+    rule, side = _decide(jnp.asarray(p, jnp.float32), jnp.asarray(e, jnp.float32),
+                         jnp.asarray(v, jnp.float32), m, vm, jnp.full(n, radius, jnp.float32),
+                         live, jnp.asarray(left), jnp.asarray(right), PARAMS)
+    return int(rule), float(side)
+
+
+def _np(tree):
+    return jax.tree_util.tree_map(np.asarray, tree)
+
+
+# --------------------------------------------------------------------------------------------
+# Conflict point and times to it
+# --------------------------------------------------------------------------------------------
+
+
+def test_rule_codes():
+    assert RULES == ("keep", "slow", "stop", "speed", "aside", "back")
+    assert (KEEP, SLOW, STOP, SPEED, ASIDE, BACK) == (0, 1, 2, 3, 4, 5)
+
+
+def test_conflict_point_by_hand():
+    #        vehicle p,   e,            mover m,      vm
+    cases = [((0, 0), (1, 0), (2, -2), (0, 1)),  # crossing from the right -> (2, 0)
+             ((0, 0), (1, 0), (4, -3), (-1.2, 1.6)),  # diagonal: beta = 3.75 -> (1.75, 0)
+             ((1, 1), (0, 1), (4, 5), (-2, 0)),  # vertical vehicle line -> (1, 5)
+             ((0, 0), (1, 0), (2, -2), (0, -1)),  # mover heading away
+             ((0, 0), (1, 0), (-2, -2), (0, 1)),  # crossing behind the vehicle
+             ((0, 0), (1, 0), (2, 1), (1, 0)),  # parallel
+             ((0, 0), (1, 0), (2, -2), (0, 0))]  # standing still
+    p, e, m, vm = (jnp.asarray([c[i] for c in cases], jnp.float32) for i in range(4))
+    pt, s_usv, s_obs, valid = (np.asarray(a) for a in conflict_point(p, e, m, vm))
+    np.testing.assert_array_equal(valid, [True, True, True, False, False, False, False])
+    np.testing.assert_allclose(pt[:3], [[2, 0], [1.75, 0], [1, 5]], atol=1e-5)
+    np.testing.assert_allclose(s_usv[:3], [2, 1.75, 4], atol=1e-5)
+    np.testing.assert_allclose(s_obs[:3], [2, 3.75, 3], atol=1e-5)
+
+
+def test_time_to_point_eq13():
+    s = jnp.array([3.0, 3.0, 0.0, 10.0, 2.0])
+    v = jnp.array([1.0, 1.5, 1.0, 0.5, 2.0])
+    a = jnp.array([2.0, 0.0, 2.0, 1.0, 0.0])
+    t = np.asarray(time_to_point(s, v, a), np.float64)
+    # s = v t + a t^2 / 2  ->  t = (sqrt(v^2 + 2 a s) - v) / a; a = 0: s / v.
+    want = [(math.sqrt(1 + 12) - 1) / 2, 2.0, 0.0, (math.sqrt(0.25 + 20) - 0.5) / 1.0, 1.0]
+    np.testing.assert_allclose(t, want, rtol=1e-5, atol=1e-6)
+    sv, vv, av = (np.asarray(x, np.float64) for x in (s, v, a))
+    np.testing.assert_allclose(vv * t + av * t * t / 2, sv, rtol=1e-5, atol=1e-5)
+
+
+def test_time_to_point_tends_to_s_over_v_as_a_vanishes():
+    # t = 2 s / (sqrt(v^2 + 2 a s) + v) -> s / v; in float32 the textbook form
+    # (sqrt(v^2 + 2 a s) - v) / a cancels catastrophically for small a.
+    a = jnp.array([1e-2, 1e-4, 1e-6, 1e-7], jnp.float32)
+    t = np.asarray(time_to_point(jnp.full(4, 2.0), jnp.full(4, 2.0), a), np.float64)
+    want = 4.0 / (np.sqrt(4.0 + 4.0 * np.asarray(a, np.float64)) + 2.0)
+    np.testing.assert_allclose(t, want, rtol=1e-4)
+
+
+# --------------------------------------------------------------------------------------------
+# decide(): rule choice on hand-built situations (vehicle at the origin heading east, v = 1)
+# --------------------------------------------------------------------------------------------
+
+
+def test_decide_crossing_mover_first_at_conflict_point_slows():
+    # P = (1, 0): t_usv = (sqrt(1 + 4) - 1) / 2 = 0.62 > t_obs = 0.6 / 2 = 0.3; d = 1.17.
+    assert decide([1.0, -0.6], [0.0, 2.0])[0] == SLOW
+    assert decide([1.0, 0.6], [0.0, -2.0])[0] == SLOW  # from the left
+
+
+def test_decide_crossing_mover_very_close_stops():
+    # d = 0.72 < stop_distance; t_usv = (sqrt(1 + 2.4) - 1) / 2 = 0.42 > t_obs = 0.2.
+    assert decide([0.6, -0.4], [0.0, 2.0])[0] == STOP
+
+
+def test_decide_vehicle_first_at_conflict_point():
+    # P = (0.5, 0): t_usv = 0.37 < t_obs = 1.5 / 0.5 = 3.
+    assert decide([0.5, -1.5], [0.0, 0.5])[0] in (SPEED, KEEP)
+
+
+def test_decide_slower_mover_ahead_same_direction():
+    m, vm = [1.2, 0.1], [0.3, 0.0]  # slightly to the left, slower
+    assert decide(m, vm, left=False, right=False)[0] == STOP
+    rule, side = decide(m, vm, left=True, right=True)
+    assert rule == ASIDE and side == -1.0  # away from the mover: to the right
+    rule, side = decide([1.2, -0.1], vm)
+    assert rule == ASIDE and side == 1.0
+    # As fast as the vehicle: keep going.
+    assert decide(m, [1.0, 0.0])[0] == KEEP
+
+
+def test_decide_head_on():
+    rule, side = decide([1.5, 0.0], [-0.5, 0.0])
+    assert rule == ASIDE and abs(side) == 1.0
+    assert decide([1.5, 0.0], [-0.5, 0.0], left=False, right=False)[0] == BACK
+
+
+def test_decide_nothing_within_safe_distance_keeps():
+    assert decide([5.0, 0.0], [-1.0, 0.0])[0] == KEEP  # head-on but 5 away
+    assert decide([1.0, -2.5], [0.0, 2.0])[0] == KEEP  # crossing, 2.7 away
+    assert decide([1.2, 1.8], [0.0, -1.0], v=0.5)[0] == KEEP  # 2.16 away
+
+
+def test_decide_ignores_padding_and_takes_the_most_urgent():
+    stop_m, stop_v = [0.6, -0.4], [0.0, 2.0]
+    slow_m, slow_v = [1.0, -0.6], [0.0, 2.0]
+    far_m, far_v = [6.0, 0.0], [-1.0, 0.0]
+    assert decide(stop_m, stop_v, live=[False])[0] == KEEP
+    assert decide([stop_m, far_m], [stop_v, far_v], live=[False, True])[0] == KEEP
+    assert decide([stop_m, slow_m], [stop_v, slow_v], live=[False, True])[0] == SLOW
+    assert decide([slow_m, stop_m], [slow_v, stop_v])[0] == STOP
+    assert decide([stop_m, slow_m], [stop_v, slow_v])[0] == STOP
+
+
+def test_decide_vertical_track():
+    # The crossing case rotated by 90 degrees: vehicle heading north, mover from the east.
+    assert decide([0.6, 1.0], [-2.0, 0.0], e=(0.0, 1.0))[0] == SLOW
+    assert decide([0.0, 1.5], [0.0, -0.5], e=(0.0, 1.0), left=False, right=False)[0] == BACK
+
+
+# --------------------------------------------------------------------------------------------
+# simulate()
+# --------------------------------------------------------------------------------------------
+
+
+def _open_scene(movers=None, current=None, usv_speed=1.0, shape=(20, 20), start=(2.0, 10.0),
+                goal=(18.0, 10.0), grid=None):
+    g = np.zeros(shape, bool) if grid is None else grid
+    return jaxabc.Scene.from_grid(g, start, goal, movers=movers, current=current,
+                                  usv_speed=usv_speed)
+
+
+def separation(r, mv, dt=DT):
+    """Independent min over steps up to arrival of |usv - mover| - radius (live movers)."""
+    usv = np.asarray(r.usv, np.float64)
+    pos = np.asarray(r.movers, np.float64)
+    t = dt * (np.arange(usv.shape[0]) + 1)
+    arrival = float(r.arrival_time)
+    underway = t <= arrival + 0.5 * dt
+    d = np.linalg.norm(usv[:, None] - pos, axis=-1) - np.asarray(mv.radius)[None]
+    d = d[underway][:, np.asarray(mv.mask, bool)]
+    return float(d.min()) if d.size else math.inf
+
+
+def test_simulate_without_movers_arrives_on_time():
+    path = jnp.array([[2.0, 10.0], [10.0, 10.0], [10.0, 14.0]])  # 12 cells
+    for speed, cur, want in ((1.0, None, 12.0), (2.0, None, 6.0),
+                             (1.0, currents.uniform("E", 0.5), 8 / 1.5 + 4 / math.sqrt(0.75))):
+        scene = _open_scene(current=cur, usv_speed=speed, goal=(10.0, 14.0))
+        r = _np(simulate(scene, path, key=jax.random.key(0), dt=DT, steps=200))
+        assert r.usv.shape == (200, 2) and r.movers.shape == (200, 0, 2)
+        assert r.rule.shape == (200,) and r.speed.shape == (200,)
+        assert bool(r.reached) and not bool(r.collided)
+        assert float(r.arrival_time) == pytest.approx(want, abs=3 * DT)
+        assert np.all(r.rule == KEEP)
+        np.testing.assert_allclose(r.usv[-1], [10.0, 14.0], atol=1e-5)
+        # On the path: y = 10 along the first leg, x = 10 along the second.
+        on = np.minimum(np.abs(r.usv[:, 1] - 10.0) + np.maximum(r.usv[:, 0] - 10, 0),
+                        np.abs(r.usv[:, 0] - 10.0))
+        assert on.max() < 1e-4
+
+
+def test_simulate_padding_only_movers_arrives_on_time():
+    mv = Movers.constant_velocity([[5.0, 10.0]], [[0.0, 0.0]]).pad(2)
+    mv = mv._replace(mask=np.array([False, False]))  # padding only, in the vehicle's way
+    scene = _open_scene(mv)
+    path = jnp.array([[2.0, 10.0], [18.0, 10.0]])
+    r = _np(simulate(scene, path, key=jax.random.key(0), dt=DT, steps=200))
+    assert r.movers.shape == (200, 2, 2)
+    assert bool(r.reached) and float(r.arrival_time) == pytest.approx(16.0, abs=3 * DT)
+    assert np.all(r.rule == KEEP) and float(r.min_separation) == math.inf
+    assert not bool(r.collided)
+
+
+ENCOUNTERS = {
+    # A mover coming head-on along the path.
+    "head_on": ([[12.0, 10.0]], [[-0.5, 0.0]]),
+    "head_on_fast": ([[14.0, 10.0]], [[-1.0, 0.0]]),
+    # Crossing movers timed to meet the vehicle at (8, 10) at t = 6.
+    "cross_right": ([[8.0, 4.0]], [[0.0, 1.0]]),
+    "cross_left": ([[8.0, 16.0]], [[0.0, -1.0]]),
+    # A slow mover ahead in the same direction.
+    "overtake": ([[5.0, 10.0]], [[0.3, 0.0]]),
+}
+
+
+@pytest.fixture(scope="module")
+def encounters():
+    path = jnp.array([[2.0, 10.0], [18.0, 10.0]])
+    out = {}
+    for name, (pos, vel) in ENCOUNTERS.items():
+        mv = Movers.constant_velocity(pos, vel, radius=0.3)
+        scene = _open_scene(mv)
+        out[name] = (mv, {rules: _np(simulate(scene, path, key=jax.random.key(0), dt=DT,
+                                              steps=300, rules=rules))
+                          for rules in (False, True)})
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(ENCOUNTERS))
+def test_encounter_collides_blind_and_not_with_rules(encounters, name):
+    mv, rolls = encounters[name]
+    blind, ruled = rolls[False], rolls[True]
+    # Blind: the vehicle sails straight through the mover.
+    sep_blind = separation(blind, mv)
+    assert sep_blind < 0 and bool(blind.collided)
+    assert float(blind.min_separation) == pytest.approx(sep_blind, abs=1e-5)
+    assert np.all(blind.rule == KEEP)
+    assert float(blind.arrival_time) == pytest.approx(16.0, abs=3 * DT)
+    # With the rules: no collision, the rules acted, and the vehicle still arrives.
+    sep = separation(ruled, mv)
+    assert sep > 0 and not bool(ruled.collided)
+    assert float(ruled.min_separation) == pytest.approx(sep, abs=1e-5)
+    assert np.any(ruled.rule != KEEP)
+    assert bool(ruled.reached)
+    np.testing.assert_allclose(ruled.usv[-1], [18.0, 10.0], atol=1e-5)
+
+
+def test_crossing_encounter_slows_down(encounters):
+    for name in ("cross_right", "cross_left"):
+        _, rolls = encounters[name]
+        r = rolls[True]
+        assert np.any(np.isin(r.rule, [SLOW, STOP]))
+        assert r.speed.min() < 1.0
+        # The mover crosses ahead of the vehicle: at the crossing time the vehicle has not
+        # reached x = 8 yet.
+        k = int(np.argmin(np.abs(r.movers[:, 0, 1] - 10.0)))
+        assert r.usv[k, 0] < 8.0
+
+
+@pytest.fixture(scope="module")
+def monte_carlo():
+    g = np.zeros((20, 20), bool)
+    g[12:14, 3:5] = True  # a block near the path: x in [3, 5], y in [6, 8]
+    mv = Movers.random_walk([[6.5, 5.5], [10.5, 11.5], [13.5, 12.5], [8.5, 9.5]], step=0.5,
+                            turn_time=2.0, radius=0.3, key=jax.random.key(7))
+    scene = _open_scene(mv, grid=g, start=(2.0, 2.0), goal=(18.0, 18.0))
+    path = jnp.array([[2.0, 2.0], [18.0, 18.0]])
+    keys = jax.random.split(jax.random.key(11), 4)
+    run = jax.jit(jax.vmap(lambda k: avoidance.simulate(scene, path, key=k, dt=DT, steps=350)))
+    return scene, mv, _np(run(keys))
+
+
+def test_monte_carlo_shapes_and_codes(monte_carlo):
+    _, _, r = monte_carlo
+    assert isinstance(r, avoidance.Rollout)
+    assert r.usv.shape == (4, 350, 2) and r.movers.shape == (4, 350, 4, 2)
+    assert r.rule.shape == (4, 350) and r.rule.dtype == np.int32
+    assert r.speed.shape == (4, 350)
+    for name in ("reached", "collided", "arrival_time", "min_separation", "min_clearance"):
+        assert getattr(r, name).shape == (4,), name
+    assert set(np.unique(r.rule)) <= set(range(len(RULES)))
+    # Different keys, different random walks.
+    assert not np.allclose(r.movers[0], r.movers[1])
+
+
+def test_monte_carlo_separation_recomputed(monte_carlo):
+    _, mv, r = monte_carlo
+    for b in range(4):
+        one = jax.tree_util.tree_map(lambda a, b=b: a[b], r)
+        sep = separation(one, mv)
+        assert float(one.min_separation) == pytest.approx(sep, abs=1e-5)
+        assert bool(one.collided) == (sep < 0)
+        if bool(one.reached):
+            np.testing.assert_allclose(one.usv[-1], [18.0, 18.0], atol=1e-5)
+            assert math.isfinite(float(one.arrival_time))
+        else:
+            assert float(one.arrival_time) == math.inf
+
+
+def test_monte_carlo_clearance_and_free_water(monte_carlo):
+    scene, mv, r = monte_carlo
+    g = np.asarray(scene.grid)
+    for b in range(4):
+        clear = ref.point_clearance(g, r.usv[b])
+        # Reported: the exact clearance, capped at 2 cells.
+        assert float(r.min_clearance[b]) == pytest.approx(min(clear.min(), 2.0), abs=1e-4)
+        assert clear.min() >= float(scene.margin) - 1e-5  # never into the static margin
+        mclear = ref.point_clearance(g, r.movers[b].reshape(-1, 2))
+        assert mclear.min() >= float(mv.radius.min()) - 1e-5
