@@ -140,13 +140,6 @@ def segment_terms(a, b, scene: Scene, params: CostParams | None = None, corners=
     return cost, duration
 
 
-def segment_costs(a, b, scene: Scene, params: CostParams | None = None,
-                  corners=None):
-    """Cost of straight segments ``a -> b`` (see :func:`segment_terms`), without movers'
-    time parameterisation (every segment starts at time 0)."""
-    return segment_terms(a, b, scene, params, corners)[0]
-
-
 def polygon_terms(poly, scene: Scene, params: CostParams | None = None, corners=None,
                   active=None):
     """Per-segment cost of polygons ``(..., K + 2, 2)`` with the vehicle's arrival times.

@@ -118,17 +118,6 @@ def grid_route(grid, start, goal, max_steps: int):
     return pts, d[start_rc[0], start_rc[1]], reachable
 
 
-def resample(points, n: int):
-    """``n`` points equally spaced by arc length strictly inside a polyline ``(M, 2)``."""
-    seg = jnp.sqrt(jnp.sum(jnp.diff(points, axis=0) ** 2, -1))
-    cum = jnp.concatenate([jnp.zeros(1, seg.dtype), jnp.cumsum(seg)])
-    total = cum[-1]
-    s = total * (jnp.arange(1, n + 1, dtype=seg.dtype) / (n + 1))
-    i = jnp.clip(jnp.searchsorted(cum, s, side="right") - 1, 0, seg.shape[0] - 1)
-    t = jnp.where(seg[i] > 0, (s - cum[i]) / jnp.where(seg[i] > 0, seg[i], 1.0), 0.0)
-    return points[i] + t[:, None] * (points[i + 1] - points[i])
-
-
 def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: int = 64):
     """Shortcuts a grid route into ``num_points`` interior waypoints (greedy line of sight).
 
