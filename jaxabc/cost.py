@@ -81,23 +81,12 @@ def sdf_lookup(points, sdf, height, corners=None):
     return top + fv * (bot - top)
 
 
-def segment_terms(a, b, scene: Scene, params: CostParams | None = None, corners=None,
-                  t0=None, active=None):
-    """Cost and duration of straight segments ``a -> b``.
-
-    Args:
-      a, b: ``(..., 2)`` segment endpoints.
-      scene: an unbatched :class:`Scene`.
-      params: cost numbers.
-      corners: optional ``sdf_corners(scene.sdf)``, precomputed.
-      t0: ``(...)`` time at which each segment starts (for the mover penalty); default 0.
-      active: ``(M,)`` bool, movers that take part (default: all live movers).
+def _static_terms(a, b, scene: Scene, params: CostParams, corners):
+    """Objective part, static-obstacle and current penalties, and duration of segments.
 
     Returns:
-      ``(cost (...), duration (...))``: the objective's part (length, time or energy) plus
-      penalties, and the time the vehicle needs for the segment.
+      ``(cost (...), duration (...), sample points (..., samples, 2), length (...))``.
     """
-    params = CostParams() if params is None else params
     d = b - a
     # sqrt with a floor keeps the gradient finite for zero-length segments.
     length = jnp.sqrt(jnp.sum(d * d, -1) + 1e-12)
@@ -128,15 +117,47 @@ def segment_terms(a, b, scene: Scene, params: CostParams | None = None, corners=
         vtw = speed * e[..., None, :] - c
         p3 = jnp.sum(vtw * vtw, -1) ** 1.5
         cost = cost + length * jnp.mean(p3, -1) / speed
+    return cost, duration, pts, length
+
+
+def _mover_penalty(pts, length, duration, t0, scene: Scene, params: CostParams, active):
+    """Eq. (7) with time: intrusion into the movers' predicted safety discs along segments
+    that start at times ``t0``."""
     mv = scene.movers
-    if params.movers and mv.pos.shape[0] > 0:
+    t = (jnp.arange(params.samples, dtype=pts.dtype) + 0.5) / params.samples
+    ts = t0[..., None] + duration[..., None] * t  # (..., samples)
+    centres, radii = _mov.predict(mv, ts, params.mover_horizon)  # (..., n, M, 2)
+    dist = jnp.sqrt(jnp.sum((pts[..., None, :] - centres) ** 2, -1) + 1e-12)
+    act = mv.mask if active is None else active
+    intr = jnp.where(act, jax.nn.relu(radii + params.mover_clearance - dist), 0.0)
+    return params.mover_weight * length * jnp.mean(jnp.sum(intr, -1), -1)
+
+
+def _uses_movers(scene: Scene, params: CostParams) -> bool:
+    return params.movers and scene.movers.pos.shape[0] > 0
+
+
+def segment_terms(a, b, scene: Scene, params: CostParams | None = None, corners=None,
+                  t0=None, active=None):
+    """Cost and duration of straight segments ``a -> b``.
+
+    Args:
+      a, b: ``(..., 2)`` segment endpoints.
+      scene: an unbatched :class:`Scene`.
+      params: cost numbers.
+      corners: optional ``sdf_corners(scene.sdf)``, precomputed.
+      t0: ``(...)`` time at which each segment starts (for the mover penalty); default 0.
+      active: ``(M,)`` bool, movers that take part (default: all live movers).
+
+    Returns:
+      ``(cost (...), duration (...))``: the objective's part (length, time or energy) plus
+      penalties, and the time the vehicle needs for the segment.
+    """
+    params = CostParams() if params is None else params
+    cost, duration, pts, length = _static_terms(a, b, scene, params, corners)
+    if _uses_movers(scene, params):
         t0 = jnp.zeros(length.shape, a.dtype) if t0 is None else t0
-        ts = t0[..., None] + duration[..., None] * t  # (..., samples)
-        centres, radii = _mov.predict(mv, ts, params.mover_horizon)  # (..., n, M, 2)
-        dist = jnp.sqrt(jnp.sum((pts[..., None, :] - centres) ** 2, -1) + 1e-12)
-        act = mv.mask if active is None else active
-        intr = jnp.where(act, jax.nn.relu(radii + params.mover_clearance - dist), 0.0)
-        cost = cost + params.mover_weight * length * jnp.mean(jnp.sum(intr, -1), -1)
+        cost = cost + _mover_penalty(pts, length, duration, t0, scene, params, active)
     return cost, duration
 
 
@@ -152,11 +173,11 @@ def polygon_terms(poly, scene: Scene, params: CostParams | None = None, corners=
     """
     params = CostParams() if params is None else params
     a, b = poly[..., :-1, :], poly[..., 1:, :]
-    if not (params.movers and scene.movers.pos.shape[0] > 0):
-        return segment_terms(a, b, scene, params, corners)
-    _, dur = segment_terms(a, b, scene, params._replace(movers=False), corners)
-    t0 = jnp.cumsum(dur, -1) - dur
-    return segment_terms(a, b, scene, params, corners, t0, active)
+    cost, dur, pts, length = _static_terms(a, b, scene, params, corners)
+    if _uses_movers(scene, params):
+        t0 = jnp.cumsum(dur, -1) - dur
+        cost = cost + _mover_penalty(pts, length, dur, t0, scene, params, active)
+    return cost, dur
 
 
 def polygon(waypoints, scene: Scene):

@@ -283,8 +283,7 @@ def stack_scenes(scenes: Sequence[Scene]) -> Scene:
             "with jaxabc.pad_scene(scene, shape) first")
     # Scenes with different numbers of movers share a batch through masked padding slots.
     m = max(s.movers.pos.shape[0] for s in scenes)
-    scenes = [s._replace(movers=Movers(*(jnp.asarray(a) for a in Movers(
-        *(np.asarray(a) for a in s.movers)).pad(m)))) for s in scenes]
+    scenes = [s._replace(movers=Movers(*map(jnp.asarray, s.movers.pad(m)))) for s in scenes]
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *scenes)
 
 
@@ -313,5 +312,4 @@ def pad_scene(scene: Scene, shape: tuple[int, int]) -> Scene:
         if th >= h and tw >= w else None
     return Scene.from_grid(pad_grid(np.asarray(scene.grid), shape), np.asarray(scene.start),
                            np.asarray(scene.goal), margin=float(scene.margin), current=cur,
-                           usv_speed=float(scene.usv_speed),
-                           movers=Movers(*(np.asarray(a) for a in scene.movers)))
+                           usv_speed=float(scene.usv_speed), movers=scene.movers)
