@@ -4,7 +4,8 @@
 
 Each script runs in its own process; what it prints becomes a section of the page, so no
 number on the page is typed by hand. ``--quick`` runs smaller versions (for a check that the
-scripts work, not for quoting).
+scripts work, not for quoting). ``--only`` reruns the named sections and keeps the others of
+the existing page as they are (each section says when it was generated).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-FIG = ROOT / "docs" / "figures"
+FIG = Path("docs") / "figures"  # relative to ROOT, where the scripts run
 
 
 def sections(quick: bool, peers_python: str | None):
@@ -53,8 +54,9 @@ def main():
     ap.add_argument("--peers-python", default=None)
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks.md"))
     args = ap.parse_args()
-    FIG.mkdir(parents=True, exist_ok=True)
+    (ROOT / FIG).mkdir(parents=True, exist_ok=True)
     only = set(args.only.split(",")) if args.only else None
+    old = _sections_of(Path(args.out)) if only else {}
     parts = [
         "# Benchmarks",
         "",
@@ -63,22 +65,25 @@ def main():
         "are medians after compilation; compile time is reported separately. Machines are "
         "noisy: compare ratios measured in one run, not absolute times across runs.",
         "",
-        f"Generated {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC"
-        + (" with `--quick` (small sizes; not for quoting)." if args.quick else "."),
+        "Each section says when it was generated"
+        + (" (this page with `--quick`: small sizes, not for quoting)." if args.quick
+           else "."),
         "",
     ]
     for name, title, script, extra in sections(args.quick, args.peers_python):
         if only and name not in only:
+            if title in old:
+                parts += old[title]
             continue
         cmd = [sys.executable, str(HERE / script)] + extra
-        shown = " ".join(["python", f"benchmarks/{script}"]
-                         + [str(Path(a).relative_to(ROOT)) if a.startswith(str(ROOT)) else a
-                            for a in extra])
+        shown = " ".join(["python", f"benchmarks/{script}"] + extra)
         print(f"== {name}: {shown}", flush=True)
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         took = time.perf_counter() - t0
-        parts += [f"## {title}", "", f"Command: `{shown}` ({took:.0f} s).", ""]
+        stamp = f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC"
+        parts += [f"## {title}", "", f"Command: `{shown}` ({took:.0f} s, generated {stamp}).",
+                  ""]
         if proc.returncode != 0:
             parts += ["**The script failed:**", "", "```", proc.stderr[-3000:], "```", ""]
             print(proc.stderr[-3000:], file=sys.stderr)
@@ -87,10 +92,24 @@ def main():
             parts.append(line if line.startswith("|") else line + "  ")
         parts.append("")
         fig = next((a for a in extra if a.endswith(".png")), None)
-        if fig and Path(fig).exists():
+        if fig and (ROOT / fig).exists():
             parts += [f"![{name}](figures/{Path(fig).name})", ""]
     Path(args.out).write_text("\n".join(parts) + "\n")
     print(f"wrote {args.out}")
+
+
+def _sections_of(path: Path) -> dict[str, list[str]]:
+    """The ``## title`` sections of an existing page, each as its list of lines."""
+    if not path.exists():
+        return {}
+    out, cur = {}, None
+    for line in path.read_text().splitlines():
+        if line.startswith("## "):
+            cur = line[3:]
+            out[cur] = []
+        if cur is not None:
+            out[cur].append(line)
+    return out
 
 
 if __name__ == "__main__":

@@ -29,13 +29,23 @@ code       rule
 
 Once no rule asks for it, the vehicle returns to its track and its nominal speed.
 
-**Safety check.** Before a rule acts, its outcome is predicted over a short horizon (the
-vehicle on its line at the rule's speed; constant-velocity movers extrapolated, random walkers
-in each of their five possible headings). If the worst predicted approach would come within
-``buffer`` of a mover's radius, the candidate action (keep, slow, stop, speed, back, or aside
-left/right at three speeds) with the largest predicted separation acts instead.
-The paper's rules use only the times to the conflict point, which cannot see a mover that is
-already on the vehicle's line, nor a bend of the path ahead; this check covers both.
+**Safety check.** Before a rule acts, its outcome is predicted over ``horizon``
+(:func:`predicted_separation`): the vehicle holds the rule's action for ``commit`` and then takes
+the best of a few escape manoeuvres (stop or back off, on the track or stepping aside; or run
+ahead fast), at the acceleration and lateral-speed limits, inside the corridor around the path
+that keeps the static margin. Constant-velocity movers are extrapolated; a random walker may turn
+at any moment, so it may be anywhere within ``speed * t`` of where it is now (``worst_case``).
+If the worst predicted separation after the rule falls below ``buffer``, the candidate action
+(every speed - fast, nominal, slow, stop, back - on the track or stepping aside to either side)
+that keeps ``buffer`` and makes the most progress acts instead, or, if none does, the one with
+the largest predicted separation. The paper's rules use only the times to the conflict point,
+which cannot see a mover that is already on the vehicle's line, a bend of the path ahead, or a
+random walker that turns; the check covers all three.
+
+**Corridor.** Stepping aside never leaves the static margin: for each arc length along the
+path the largest clear offset to either side is tabulated once per path, and the vehicle's
+lateral offset is kept inside it (where it narrows faster than the vehicle can move back to its
+track, the vehicle waits while moving back).
 """
 
 from __future__ import annotations
@@ -44,6 +54,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxabc import clearance
 from jaxabc import currents as _cur
@@ -67,8 +78,11 @@ class AvoidParams(NamedTuple):
     aside_speed: float = 0.8  # lateral speed while stepping aside / returning
     lookahead: float = 3.0  # local target of L_st: this far ahead along the path
     same_direction: float = 0.7  # cos of the angle for "same" / "opposite" direction
-    horizon: float = 1.5  # time over which an action's closest approach is predicted
-    buffer: float = 0.35  # predicted separation beyond a mover's radius that counts as safe
+    horizon: float = 2.0  # time over which an action's closest approach is predicted
+    commit: float = 0.3  # how long an action is held before an escape manoeuvre may follow
+    buffer: float = 0.1  # predicted worst-case separation beyond a mover's radius that is safe
+    samples: int = 13  # time samples of the prediction over the horizon
+    worst_case: bool = True  # a random walker may be anywhere it can reach (else 5 headings)
 
 
 class Rollout(NamedTuple):
@@ -182,15 +196,18 @@ def decide(p, e, v_usv, m, vm, radius, live, room_left, room_right, params: Avoi
     return chosen, side[worst]
 
 
-# Candidate actions for the safety check: (rule code, speed factor, lateral side).
+# Candidate actions for the safety check: (rule code, speed factor, lateral side): every speed
+# (fast, nominal, slow, stop, back) with the vehicle returning to its track or stepping aside to
+# either side.
 def _actions(params: AvoidParams):
     f, sl = params.fast_factor, params.slow_factor
     acts = [(KEEP, 1.0, 0.0), (SLOW, sl, 0.0), (STOP, 0.0, 0.0), (SPEED, f, 0.0),
             (BACK, -0.5, 0.0)]
     for side in (1.0, -1.0):
-        acts += [(ASIDE, f, side), (ASIDE, 1.0, side), (ASIDE, sl, side)]
-    codes, ks, sides = (jnp.array(c) for c in zip(*acts, strict=True))
-    return codes.astype(jnp.int32), ks, sides
+        acts += [(ASIDE, f, side), (ASIDE, 1.0, side), (ASIDE, sl, side), (ASIDE, 0.0, side),
+                 (BACK, -0.5, side)]
+    codes, ks, sides = (np.array(c) for c in zip(*acts, strict=True))
+    return codes.astype(np.int32), ks.astype(np.float32), sides.astype(np.float32)
 
 
 def _action_factor(code, params: AvoidParams):
@@ -199,53 +216,102 @@ def _action_factor(code, params: AvoidParams):
                       1.0)
 
 
+def _fallbacks(params: AvoidParams):
+    """Indices into :func:`_actions` of the escape manoeuvres the prediction may switch to
+    after an action's commitment time: stop or back off (on the track or stepping aside),
+    and run ahead fast (on the track or stepping aside)."""
+    _, ks, _ = _actions(params)
+    return np.nonzero((ks <= 0.0) | (ks >= params.fast_factor))[0]
+
+
 def predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, live, walk,
                          speed, params: AvoidParams):
     """Worst predicted approach (minus radius) of each candidate action over the horizon.
 
-    The vehicle is extrapolated *along its path* (``track(sigma, offset) -> point``) with the
-    action's speed factor reached at the acceleration limit, stepping aside at
+    Each candidate action is held for ``commit`` time and then followed by the best of the
+    escape manoeuvres of :func:`_fallbacks` for the rest of the ``horizon``: an action counts as
+    safe when *some* way out remains after it, not only when it is safe to hold forever. The
+    vehicle is extrapolated *along its path* (``track(sigma, offset) -> (x, y)``, arrays of any
+    shape) with the speed factors reached at the acceleration limit, stepping aside at
     ``aside_speed`` up to ``aside_offset`` (or drifting back to the track). Constant-velocity
-    movers are extrapolated; a random walker may keep its heading or turn to any of the four
-    compass directions, and the closest of those five futures counts.
+    movers are extrapolated. A random walker turns at random times, so with ``worst_case`` it
+    may be anywhere within ``speed * t`` of where it is now (a disc that grows with time);
+    otherwise it keeps its heading or turns now to one of the four compass directions and the
+    closest of those five futures counts. Between two time samples the separation is bounded
+    from below by the two sampled values and how far both parties can move in between, so a fast
+    pass between samples is not missed.
 
     Returns:
       ``(A,)`` separations for the actions of :func:`_actions`.
     """
-    codes, ks, sides = _actions(params)
-    n_tau = 7
-    tau = jnp.linspace(0.0, params.horizon, n_tau)
-    dt = tau[1] - tau[0]
-    rate = params.accel / jnp.maximum(v0, 1e-6)
-    k_t = k_now + jnp.clip(ks[:, None] - k_now, -rate * tau, rate * tau)  # (A, n_tau)
-    dist = jnp.concatenate([jnp.zeros((ks.shape[0], 1)), jnp.cumsum(
-        0.5 * (k_t[:, 1:] + k_t[:, :-1]) * s_nom * dt, 1)], 1)
-    lat_step = params.aside_speed * tau
-    off_aside = jnp.clip(offset + sides[:, None] * lat_step, -params.aside_offset,
-                         params.aside_offset)
-    off_back = offset - jnp.clip(offset, -lat_step, lat_step)
-    off = jnp.where(sides[:, None] != 0, off_aside, off_back[None])
-    q = jax.vmap(jax.vmap(track))(sigma + dist, off)  # (A, n_tau, 2)
-    compass = jnp.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
-    hyp = jnp.concatenate([vm[:, None], compass[None] * speed[:, None, None]], 1)  # (M, 5, 2)
-    hyp = jnp.where(walk[:, None, None], hyp, vm[:, None])
-    mpred = m[None, :, None] + tau[:, None, None, None] * hyp[None]  # (n_tau, M, 5, 2)
-    d = jnp.sqrt(jnp.sum((q[:, :, None, None, :] - mpred[None]) ** 2, -1))
-    d = d - radius[:, None]
-    d = jnp.where(live[:, None], d, jnp.inf)  # (A, n_tau, M, 5)
-    return jnp.min(d, (1, 2, 3))
+    _, ks, sides = _actions(params)
+    fb = _fallbacks(params)
+    n_a, n_f, n_tau = ks.shape[0], fb.shape[0], params.samples
+    dt = params.horizon / (n_tau - 1)
+    tau = dt * jnp.arange(n_tau)
+    rate = params.accel / jnp.maximum(v0, 1e-6)  # of the speed factor, per unit time
+    # Speed factor and lateral offset per time sample, action and fallback: rate-limited
+    # towards the action's values until ``commit``, then towards the fallback's.
+    tc = jnp.minimum(tau, params.commit)[:, None]  # (n_tau, 1)
+    t2 = jnp.maximum(tau - params.commit, 0.0)[:, None]
+
+    def ramp(x0, first, then, r):
+        xc = x0 + jnp.clip(first - x0, -r * tc, r * tc)
+        return xc + jnp.clip(then - xc, -r * t2, r * t2)
+
+    # (action, fallback) pairs flattened onto the last axis (long trailing axes vectorise).
+    ka, kf = np.repeat(ks, n_f), np.tile(ks[fb], n_a)
+    sa, sf = np.repeat(sides, n_f), np.tile(sides[fb], n_a)
+    k = ramp(k_now, ka, kf, rate)  # (n_tau, A * F)
+    off = ramp(offset, params.aside_offset * sa, params.aside_offset * sf, params.aside_speed)
+    dist = jnp.concatenate([jnp.zeros((1, n_a * n_f)),
+                            jnp.cumsum(0.5 * (k[1:] + k[:-1]) * s_nom * dt, 0)], 0)
+    qx, qy = track(sigma + dist, off)  # (n_tau, A * F) each
+    # Movers' hypotheses on a middle axis: (M * H, 1); x and y kept apart.
+    if params.worst_case:
+        hx = jnp.where(walk, 0.0, vm[:, 0])  # (M,)
+        hy = jnp.where(walk, 0.0, vm[:, 1])
+        grow = jnp.where(walk, speed, 0.0)
+        mx, my, rad, ok = m[:, 0], m[:, 1], radius, live
+    else:
+        cx = jnp.array([1.0, 0.0, -1.0, 0.0])
+        cy = jnp.array([0.0, 1.0, 0.0, -1.0])
+        hx = jnp.concatenate([vm[:, :1], cx[None] * speed[:, None]], 1)  # (M, 5)
+        hy = jnp.concatenate([vm[:, 1:], cy[None] * speed[:, None]], 1)
+        hx = jnp.where(walk[:, None], hx, vm[:, :1]).reshape(-1)
+        hy = jnp.where(walk[:, None], hy, vm[:, 1:]).reshape(-1)
+        grow = jnp.zeros(hx.shape)
+
+        def rep(a):
+            return jnp.repeat(a, 5)
+
+        mx, my, rad, ok = rep(m[:, 0]), rep(m[:, 1]), rep(radius), rep(live)
+    col = (slice(None), None)  # (M*H,) -> (M*H, 1)
+    t3 = tau[:, None, None]
+    dx = qx[:, None] - (mx[col] + t3 * hx[col])
+    dy = qy[:, None] - (my[col] + t3 * hy[col])
+    sep = jnp.sqrt(dx * dx + dy * dy) - rad[col] - t3 * grow[col]  # (n_tau, M*H, A*F)
+    # Lower bound between samples: (s_i + s_{i+1} - |dq| - |dm|) / 2.
+    ddx, ddy = jnp.diff(qx, axis=0), jnp.diff(qy, axis=0)
+    dq = jnp.sqrt(ddx * ddx + ddy * ddy)[:, None]
+    dm = dt * (jnp.sqrt(hx * hx + hy * hy) + grow)[col]
+    between = 0.5 * (sep[1:] + sep[:-1] - dq - dm)
+    sep = jnp.minimum(jnp.min(sep, 0), jnp.min(between, 0))  # (M*H, A*F)
+    sep = jnp.where(ok[col], sep, jnp.inf)
+    worst = jnp.min(sep, 0).reshape(n_a, n_f)
+    return jnp.max(worst, 1)
 
 
 def decide_safe(p, e, s_nom, k_now, m, vm, radius, live, walk, speed, room_left, room_right,
-                can_back, track, sigma, offset, v0, prev, params: AvoidParams):
+                track, sigma, offset, v0, prev, params: AvoidParams):
     """The paper's rule, checked against the predicted closest approach.
 
-    The rule of :func:`decide` acts if its predicted separation keeps ``buffer``; otherwise
-    the candidate action with the largest predicted separation acts instead (its code is
-    what the rollout records).
-
-    ``prev`` is the index of the action taken at the previous step: it gets a small bonus, so
-    the vehicle sticks to an evasive manoeuvre instead of dithering between two.
+    The rule of :func:`decide` acts if its predicted separation (with a way out after it,
+    :func:`predicted_separation`) keeps ``buffer``. Otherwise, among the candidate actions
+    that keep ``buffer``, the one that makes the most progress along the path acts (ties
+    broken towards more separation, staying on the track, and the previous step's action, so
+    the vehicle sticks to a manoeuvre instead of dithering); if none does, the one with the
+    largest predicted separation. The code of the action taken is what the rollout records.
 
     Returns:
       ``(rule, speed_factor, side, action_index)``.
@@ -255,22 +321,22 @@ def decide_safe(p, e, s_nom, k_now, m, vm, radius, live, walk, speed, room_left,
     near = live & (jnp.sqrt(jnp.sum((m - p) ** 2, -1)) < params.safe_distance)
     sep = predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, near,
                                walk, speed, params)
-    codes, ks, sides = _actions(params)
-    valid = jnp.where(sides > 0, room_left, jnp.where(sides < 0, room_right, True))
-    valid = valid & ((codes != BACK) | can_back)
+    codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
     default_k = _action_factor(codes, params)
-    match = (codes == rule) & ((codes != ASIDE) | (sides == side)) & (ks == default_k)
-    rule_sep = jnp.max(jnp.where(match & valid, sep, -jnp.inf))
-    # Among equally safe actions prefer progress (a small bonus by speed factor).
-    score = jnp.minimum(sep, params.buffer + 0.5) + 0.01 * ks
-    score = score + jnp.where(jnp.arange(codes.shape[0]) == prev, 0.1, 0.0)
-    score = jnp.where(valid, score, -jnp.inf)
+    match = (codes == rule) & (ks == default_k) & (sides == jnp.where(rule == ASIDE, side, 0.0))
+    rule_idx = jnp.argmax(jnp.where(match, sep, -jnp.inf))
+    safe = sep >= params.buffer
+    is_prev = jnp.arange(codes.shape[0]) == prev
+    score = jnp.where(
+        safe,
+        10.0 + ks + 0.3 * jnp.minimum(sep - params.buffer, 0.5) - 0.1 * jnp.abs(sides)
+        + 0.2 * is_prev,
+        sep + 0.02 * is_prev)
     best = jnp.argmax(score)
-    ok = rule_sep >= params.buffer
-    rule_idx = jnp.argmax(jnp.where(match & valid, sep, -jnp.inf))
+    ok = safe[rule_idx]
     return (jnp.where(ok, rule, codes[best]),
             jnp.where(ok, _action_factor(rule, params), ks[best]),
-            jnp.where(ok, side, sides[best]),
+            jnp.where(ok, jnp.where(rule == ASIDE, side, 0.0), sides[best]),
             jnp.where(ok, rule_idx, best))
 
 
@@ -303,6 +369,9 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
       A :class:`Rollout`.
     """
     params = AvoidParams() if params is None else params
+    if params.samples < 2 or not params.horizon > 0:
+        raise ValueError(f"params: need samples >= 2 and horizon > 0, got samples="
+                         f"{params.samples}, horizon={params.horizon}")
     path = result.path if hasattr(result, "path") else jnp.asarray(result)
     h, w = scene.grid.shape[-2:]
     if steps is None:
@@ -317,6 +386,44 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
     def clear_at(q):
         return clearance.point_clearance(q, padded, h, w)
 
+    # The corridor around the path: at each of n_s arc lengths, how far the vehicle may step
+    # to the left / right with every offset in between keeping the static margin. Computed
+    # once per path (it does not depend on the key, so vmapped rollouts share it).
+    n_s = 20 * (h + w)
+    levels = jnp.linspace(0.0, params.aside_offset, 10)[1:]
+    sig_grid = jnp.linspace(0.0, total, n_s)
+    g_base, g_e = jax.vmap(lambda sg: _along(path, cum, sg))(sig_grid)
+    g_n = jnp.stack([-g_e[:, 1], g_e[:, 0]], -1)
+    lr = jnp.array([1.0, -1.0])
+    pts = (g_base[:, None, None] + (lr[:, None] * levels[None])[None, :, :, None]
+           * g_n[:, None, None])  # (n_s, 2, L, 2)
+    clear_run = jnp.cumprod(clear_at(pts) >= scene.margin, -1)
+    room_tab = jnp.sum(clear_run, -1) * (levels[0])  # (n_s, 2): room left, room right
+
+    def room_at(sig):
+        x = jnp.clip(sig / jnp.maximum(total, 1e-9), 0.0, 1.0) * (n_s - 1)
+        i0 = jnp.floor(x).astype(jnp.int32)
+        i1 = jnp.minimum(i0 + 1, n_s - 1)
+        return jnp.minimum(room_tab[i0], room_tab[i1])
+
+    def clip_off(sig, off):
+        r = room_at(sig)
+        return jnp.clip(off, -r[..., 1], r[..., 0])
+
+    def track(sig, off):
+        """Predicted position at arc length ``sig`` and lateral offset ``off`` (any shape),
+        interpolated on the corridor's samples and kept inside the corridor."""
+        x = jnp.clip(sig / jnp.maximum(total, 1e-9), 0.0, 1.0) * (n_s - 1)
+        i0 = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n_s - 2)
+        f = x - i0
+        r = jnp.minimum(room_tab[:, 0][i0], room_tab[:, 0][i0 + 1])
+        rr = jnp.minimum(room_tab[:, 1][i0], room_tab[:, 1][i0 + 1])
+        o = jnp.clip(off, -rr, r)
+        gx, gy = g_base[:, 0], g_base[:, 1]
+        x = gx[i0] + f * (gx[i0 + 1] - gx[i0]) + o * g_n[:, 0][i0]
+        y = gy[i0] + f * (gy[i0 + 1] - gy[i0]) + o * g_n[:, 1][i0]
+        return x, y
+
     def body(st: _State, k):
         pos, vel = _mov.advance(st.pos, st.vel, mv, k, dt, padded, h, w)
         base, e = _along(path, cum, st.sigma)
@@ -329,17 +436,12 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
         s_fast = jnp.where(jnp.isfinite(s_fast), jnp.maximum(s_fast, s_nom), s_nom)
         arrived = jnp.isfinite(st.arrived)
         if rules and mv.pos.shape[0] > 0:
-            def room(side):
-                q = base + jnp.clip(st.offset + side * params.aside_offset,
-                                    -params.aside_offset, params.aside_offset) * n
-                return clear_at(q) >= scene.margin
-            def track(sig, off):
-                b, ee = _along(path, cum, jnp.clip(sig, 0.0, total))
-                return b + off * jnp.stack([-ee[1], ee[0]])
+            r_now = room_at(st.sigma)
+            full = params.aside_offset - 1e-3
 
             rule, target, side, act = decide_safe(
                 p, e, s_nom, st.k, pos, vel, mv.radius, mv.mask, mv.walk, mv.speed,
-                room(1.0), room(-1.0), st.sigma > 0.05, track, st.sigma, st.offset, v0,
+                r_now[0] >= full, r_now[1] >= full, track, st.sigma, st.offset, v0,
                 st.prev, params)
         else:
             rule, target, side = jnp.asarray(KEEP), jnp.asarray(1.0), jnp.asarray(0.0)
@@ -349,12 +451,18 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
         dk = params.accel * dt / jnp.maximum(v0, 1e-6)
         k_new = st.k + jnp.clip(target - st.k, -dk, dk)
         # Lateral motion: step aside, or drift back to the track; never into the margin.
-        lat_target = jnp.where(rule == ASIDE, side * params.aside_offset, 0.0)
+        lat_target = side * params.aside_offset
         step = params.aside_speed * dt
         off_new = st.offset + jnp.clip(lat_target - st.offset, -step, step)
         speed_ground = jnp.where(k_new > 1.0, s_nom + (k_new - 1.0) / (params.fast_factor - 1.0)
                                  * (s_fast - s_nom), k_new * s_nom)
         sigma_new = jnp.clip(st.sigma + speed_ground * dt, 0.0, total)
+        # Stay inside the corridor; where it narrows faster than the vehicle can move back
+        # towards its track, wait there while moving back.
+        off_in = clip_off(sigma_new, off_new)
+        squeezed = jnp.abs(off_in - st.offset) > step + 1e-6
+        sigma_new = jnp.where(squeezed, st.sigma, sigma_new)
+        off_new = jnp.where(squeezed, st.offset - jnp.clip(st.offset, -step, step), off_in)
         # Off the track, keep the static margin: if the offset position is not clear, move
         # back towards the track instead (no jumps), and if even that is not clear, hold the
         # position along the track while returning.

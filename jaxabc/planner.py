@@ -8,6 +8,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxabc import clearance, colony, currents, gridsearch, movers, smooth
 from jaxabc.cost import (
@@ -179,13 +180,16 @@ def _active_movers(scene: Scene, cfg: Config):
     return movers.screen(scene.movers, scene.start, scene.goal, cfg.screen_usv, cfg.screen_line)
 
 
-def _path_objective(scene: Scene, cfg: Config) -> colony.Objective:
+def _path_objective(scene: Scene, cfg: Config, still: bool = False) -> colony.Objective:
     """Path cost with incremental re-evaluation: moving waypoint j changes two segments.
 
     With time-parameterised mover penalties a move shifts the timing of every later segment,
-    so that case re-evaluates the whole polygon.
+    so that case re-evaluates the whole polygon. ``still``: the current is known to be zero
+    everywhere, so the length objective needs no current correction (it would add exactly 0).
     """
     params = cfg.cost_params
+    if still and params.objective == "length":
+        params = params._replace(currents=False)
     k = cfg.waypoints
     corners = sdf_corners(scene.sdf)
     timed = params.movers and scene.movers.pos.shape[0] > 0
@@ -252,13 +256,13 @@ def _certified(clear, margin):
     return (clear >= margin) & (clear > 0)
 
 
-def _solve(scene: Scene, key, cfg: Config) -> Result:
+def _solve(scene: Scene, key, cfg: Config, still: bool = False) -> Result:
     _TRACES["solve"] += 1
     h, w = scene.shape
     k = cfg.waypoints
     lo = jnp.tile(jnp.stack([scene.margin, scene.margin]), k)
     hi = jnp.tile(jnp.stack([w - scene.margin, h - scene.margin]), k)
-    objective = _path_objective(scene, cfg)
+    objective = _path_objective(scene, cfg, still)
     k_init, k_run = jax.random.split(key)
     x0, glen, seed = _initial_sources(k_init, scene, cfg, lo, hi)
     state = colony.init(k_init, objective, lo, hi, cfg.num_sources, x0=x0)
@@ -304,7 +308,15 @@ def _solve(scene: Scene, key, cfg: Config) -> Result:
     )
 
 
-_solve_jit = jax.jit(_solve, static_argnums=2)
+_solve_jit = jax.jit(_solve, static_argnums=(2, 3))
+
+
+def _still_water(scene: Scene) -> bool:
+    """True when the scene's current is concrete (not traced) and zero everywhere."""
+    cur = scene.current
+    if isinstance(cur, jax.core.Tracer):
+        return False
+    return not np.any(np.asarray(cur))
 
 
 def _check_scene(scene):
@@ -339,14 +351,14 @@ def solve(scene: Scene, *, key=None, config: Config | None = None) -> Result:
     if not isinstance(config, Config):
         raise TypeError(f"config: expected a jaxabc.Config, got {type(config).__name__}")
     key = jax.random.key(0) if key is None else key
-    return _solve_jit(scene, key, config)
+    return _solve_jit(scene, key, config, _still_water(scene))
 
 
-def _solve_batch(scenes, keys, config):
-    return jax.vmap(lambda s, k: _solve(s, k, config))(scenes, keys)
+def _solve_batch(scenes, keys, config, still=False):
+    return jax.vmap(lambda s, k: _solve(s, k, config, still))(scenes, keys)
 
 
-_solve_batch_jit = jax.jit(_solve_batch, static_argnums=2)
+_solve_batch_jit = jax.jit(_solve_batch, static_argnums=(2, 3))
 
 
 def solve_batch(scenes: Scene, keys=None, config: Config | None = None) -> Result:
@@ -368,4 +380,4 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None) -> Resul
     config = Config() if config is None else config
     if keys is None:
         keys = jax.random.split(jax.random.key(0), b)
-    return _solve_batch_jit(scenes, keys, config)
+    return _solve_batch_jit(scenes, keys, config, _still_water(scenes))

@@ -211,14 +211,16 @@ def test_simulate_padding_only_movers_arrives_on_time():
 
 
 ENCOUNTERS = {
+    # (positions, velocities, radius)
     # A mover coming head-on along the path.
-    "head_on": ([[12.0, 10.0]], [[-0.5, 0.0]]),
-    "head_on_fast": ([[14.0, 10.0]], [[-1.0, 0.0]]),
-    # Crossing movers timed to meet the vehicle at (8, 10) at t = 6.
-    "cross_right": ([[8.0, 4.0]], [[0.0, 1.0]]),
-    "cross_left": ([[8.0, 16.0]], [[0.0, -1.0]]),
+    "head_on": ([[12.0, 10.0]], [[-0.5, 0.0]], 0.3),
+    "head_on_fast": ([[14.0, 10.0]], [[-1.0, 0.0]], 0.3),
+    # Crossing movers that reach the vehicle's track at (8, 10) at t = 5.3, 0.7 before the
+    # vehicle would: the mover is first at the conflict point, and blind the two still touch.
+    "cross_right": ([[8.0, 4.7]], [[0.0, 1.0]], 0.6),
+    "cross_left": ([[8.0, 15.3]], [[0.0, -1.0]], 0.6),
     # A slow mover ahead in the same direction.
-    "overtake": ([[5.0, 10.0]], [[0.3, 0.0]]),
+    "overtake": ([[5.0, 10.0]], [[0.3, 0.0]], 0.3),
 }
 
 
@@ -226,8 +228,8 @@ ENCOUNTERS = {
 def encounters():
     path = jnp.array([[2.0, 10.0], [18.0, 10.0]])
     out = {}
-    for name, (pos, vel) in ENCOUNTERS.items():
-        mv = Movers.constant_velocity(pos, vel, radius=0.3)
+    for name, (pos, vel, radius) in ENCOUNTERS.items():
+        mv = Movers.constant_velocity(pos, vel, radius=radius)
         scene = _open_scene(mv)
         out[name] = (mv, {rules: _np(simulate(scene, path, key=jax.random.key(0), dt=DT,
                                               steps=300, rules=rules))
@@ -261,9 +263,9 @@ def test_crossing_encounter_slows_down(encounters):
         assert np.any(np.isin(r.rule, [SLOW, STOP]))
         assert r.speed.min() < 1.0
         # The mover crosses ahead of the vehicle: at the crossing time the vehicle has not
-        # reached x = 8 yet.
+        # reached x = 8 yet, and it is further back than blind.
         k = int(np.argmin(np.abs(r.movers[:, 0, 1] - 10.0)))
-        assert r.usv[k, 0] < 8.0
+        assert r.usv[k, 0] < rolls[False].usv[k, 0] - 0.2 < 8.0
 
 
 @pytest.fixture(scope="module")
@@ -316,3 +318,93 @@ def test_monte_carlo_clearance_and_free_water(monte_carlo):
         assert clear.min() >= float(scene.margin) - 1e-5  # never into the static margin
         mclear = ref.point_clearance(g, r.movers[b].reshape(-1, 2))
         assert mclear.min() >= float(mv.radius.min()) - 1e-5
+
+
+# --------------------------------------------------------------------------------------------
+# predicted_separation(): the safety check's prediction, against a dense brute force
+# --------------------------------------------------------------------------------------------
+
+
+def _brute_separation(params, sigma, offset, k_now, s_nom, v0, m, vm, radius, walk, speed):
+    """Per action: max over escapes of min over a dense time grid of the worst-case separation
+    (a random walker as a disc growing at its speed), on the straight track ``y = offset``."""
+    codes, ks, sides = (np.asarray(a, np.float64) for a in avoidance._actions(params))
+    fb = np.asarray(avoidance._fallbacks(params))
+    t = np.linspace(0.0, params.horizon, 4001)
+    dt = t[1] - t[0]
+    rate = params.accel / v0
+
+    def ramp(x0, first, then, r):
+        out = np.empty_like(t)
+        x = x0
+        for i, ti in enumerate(t):  # explicit integration of the rate-limited approach
+            out[i] = x
+            tgt = first if ti < params.commit else then
+            x = x + np.clip(tgt - x, -r * dt, r * dt)
+        return out
+
+    best = np.full(len(ks), -np.inf)
+    for a in range(len(ks)):
+        for f in fb:
+            k = ramp(k_now, ks[a], ks[f], rate)
+            o = ramp(offset, params.aside_offset * sides[a], params.aside_offset * sides[f],
+                     params.aside_speed)
+            x = sigma + np.concatenate([[0.0], np.cumsum(0.5 * (k[1:] + k[:-1]) * s_nom * dt)])
+            q = np.stack([x, o], -1)
+            mp = np.where(walk[:, None, None], m[:, None], m[:, None] + t[None, :, None]
+                          * vm[:, None])
+            sep = (np.linalg.norm(q[None] - mp, axis=-1) - radius[:, None]
+                   - np.where(walk, speed, 0.0)[:, None] * t[None])
+            best[a] = max(best[a], sep.min())
+    return best
+
+
+@pytest.mark.parametrize("case", range(4))
+def test_predicted_separation_is_a_tight_lower_bound(case):
+    rng = np.random.default_rng(case)
+    n = 3
+    m = np.stack([rng.uniform(0.5, 3.0, n), rng.uniform(-1.5, 1.5, n)], -1)
+    vm = rng.uniform(-1.0, 1.0, (n, 2))
+    walk = np.array([True, False, case % 2 == 0])
+    radius = np.full(n, 0.3)
+    speed = np.full(n, 0.3)
+    k_now, offset = (1.0, 0.0, 1.5, 0.4)[case], (0.0, 0.3, -0.2, 0.5)[case]
+    params = AvoidParams()
+
+    def track(sig, off):
+        return sig, off
+
+    got = np.asarray(jax.jit(lambda: avoidance.predicted_separation(
+        track, 0.0, offset, k_now, 1.0, 1.0, jnp.asarray(m, jnp.float32),
+        jnp.asarray(vm, jnp.float32), jnp.asarray(radius, jnp.float32),
+        jnp.ones(n, bool), jnp.asarray(walk), jnp.asarray(speed, jnp.float32), params))())
+    want = _brute_separation(params, 0.0, offset, k_now, 1.0, 1.0, m, vm, radius, walk, speed)
+    # Never more optimistic than the dense truth, and not much more pessimistic.
+    assert np.all(got <= want + 1e-3), (got, want)
+    assert np.all(got >= want - 0.2), (got, want)
+
+
+def test_walker_in_a_corridor_is_never_hit():
+    """A random walker patrolling a one-cell-wide channel the path runs through: there is no
+    room to pass, so the vehicle must wait or back off, and never touch the walker."""
+    g = np.ones((7, 20), bool)
+    g[1:6, :4] = False  # open water at both ends
+    g[1:6, 16:] = False
+    g[3, :] = False  # the channel, y in [3, 4]
+    mv = Movers.random_walk([[10.5, 3.5]], step=0.3, turn_time=1.0, radius=0.3,
+                            key=jax.random.key(3))
+    scene = jaxabc.Scene.from_grid(g, (1.5, 3.5), (18.5, 3.5), movers=mv)
+    path = jnp.array([[1.5, 3.5], [18.5, 3.5]])
+    keys = jax.random.split(jax.random.key(5), 8)
+    r = _np(jax.jit(jax.vmap(lambda k: avoidance.simulate(scene, path, key=k, dt=DT,
+                                                          steps=1500)))(keys))
+    blind = _np(jax.jit(jax.vmap(lambda k: avoidance.simulate(
+        scene, path, key=k, dt=DT, steps=1500, rules=False)))(keys))
+    assert blind.collided.all()  # the walker cannot leave the channel: blind always hits it
+    for b in range(len(keys)):
+        one = jax.tree_util.tree_map(lambda a, b=b: a[b], r)
+        assert separation(one, mv) > 0
+    assert not r.collided.any()
+    assert (r.rule != KEEP).any()
+    clear = ref.point_clearance(g, r.usv.reshape(-1, 2))
+    assert clear.min() >= float(scene.margin) - 1e-5

@@ -188,6 +188,19 @@ def test_iabc_solves_paper_scenes_feasibly(iabc_paper):
         assert math.isfinite(float(r.grid_length[b])) and length <= float(r.grid_length[b])
 
 
+def test_still_water_shortcut_changes_nothing(small_cfg, key):
+    """solve() drops iabc's current correction when the current is zero everywhere (it adds
+    exactly 0 there); a traced scene (inside vmap) keeps it. Both give the same bits."""
+    cfg = small_cfg.replace(variant="iabc")
+    scene = jaxabc.scenes.paper(2)
+    alone = _np(jaxabc.solve(scene, key=key, config=cfg))
+    traced = _np(jax.vmap(lambda s: jaxabc.solve(s, key=key, config=cfg))(
+        jaxabc.stack_scenes([scene])))
+    for a, b in zip(jax.tree_util.tree_leaves(alone), jax.tree_util.tree_leaves(traced),
+                    strict=True):
+        np.testing.assert_array_equal(a, b[0])
+
+
 def test_iabc_counts_evaluations_like_abc(iabc_paper, small_cfg, key):
     _, cfg, r = iabc_paper
     abc = jaxabc.solve(jaxabc.scenes.paper(1), key=key, config=small_cfg)
