@@ -35,7 +35,10 @@ def sections(quick: bool, peers_python: str | None):
         ("paper_tables", "The paper's Tables 1-2 and Figs. 16-17, abc vs iabc",
          "paper_tables.py",
          (["--seeds", "2", "--rollouts", "50"] if q else [])
-         + ["--fig", str(FIG / "convergence.png")]),
+         + ["--fig", str(FIG / "convergence.png"),
+            "--rollout-fig", str(FIG / "rollout.png")]),
+        ("currents", "Water currents: the time and energy objectives", "currents.py",
+         ["--seeds", "1"] if q else []),
         ("peers", "Against MealPy's OriginalABC and the grid / any-angle optima", "peers.py",
          peers),
         ("movingai", "MovingAI benchmark maps", "movingai.py",
@@ -91,9 +94,9 @@ def main():
         for line in out:
             parts.append(line if line.startswith("|") else line + "  ")
         parts.append("")
-        fig = next((a for a in extra if a.endswith(".png")), None)
-        if fig and (ROOT / fig).exists():
-            parts += [f"![{name}](figures/{Path(fig).name})", ""]
+        for fig in (a for a in extra if a.endswith(".png")):
+            if (ROOT / fig).exists():
+                parts += [f"![{Path(fig).stem}](figures/{Path(fig).name})", ""]
     Path(args.out).write_text("\n".join(parts) + "\n")
     print(f"wrote {args.out}")
 

@@ -94,6 +94,8 @@ def main():
     ap.add_argument("--sources", type=int, default=None, help="override Config.num_sources")
     ap.add_argument("--init", default=None, help="override Config.init (grid/uniform/line)")
     ap.add_argument("--fig", default="paper_convergence.png", help="convergence figure (PNG)")
+    ap.add_argument("--rollout-fig", default=None,
+                    help="figure (PNG) of env. 3's iabc rollouts: one typical, the closest call")
     ap.add_argument("--md", default=None, help="also write the tables to this Markdown file")
     args = ap.parse_args()
     if args.seeds < 1 or args.rollouts < 1 or args.batch < 1 or args.repeats < 1:
@@ -286,6 +288,11 @@ def main():
             t_nom = float(jax.device_get(nominal_sim(still, path, key0))[2])
             ok = reached & ~collided
             b_ok = b_reached & ~b_collided
+            if args.rollout_fig and i == 3 and v == "iabc":
+                _rollout_figure(args.rollout_fig, mscene, r, rkeys, sep)
+                emit(f"rollouts of env. 3 (iabc), a typical one and the closest call of the "
+                     f"{args.rollouts}: {args.rollout_fig}")
+                emit()
             over_t = arrive[reached] - t_nom
             med = float(np.median(over_t)) if over_t.size else math.nan
             rows.append([
@@ -324,6 +331,24 @@ def main():
 
     if args.md:
         Path(args.md).write_text("\n".join(out) + "\n")
+
+
+def _rollout_figure(path, scene, result, keys, sep):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import jaxabc.plot
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 5))
+    worst = int(np.argmin(sep))
+    for ax, b, name in ((axes[0], 0, "rollout 0"), (axes[1], worst, f"closest call: {worst}")):
+        run = jaxabc.simulate(scene, result, key=keys[b])
+        jaxabc.plot.rollout(scene, run, result, ax=ax, title=f"env. 3, iabc plan, {name}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def _figure(rec, path, seeds):

@@ -48,3 +48,53 @@ def plot(scene, result=None, *, ax=None, title=None, show_waypoints=True):
     if title:
         ax.set_title(title)
     return ax
+
+
+def rollout(scene, run, result=None, *, ax=None, title=None):
+    """Draws one :func:`jaxabc.simulate` rollout: the vehicle's executed track (marked where
+    an avoidance rule other than *keep* acted), the movers' tracks with their discs at the
+    closest approach, and that closest approach.
+
+    Args:
+      scene: the unbatched :class:`jaxabc.Scene` that was simulated.
+      run: one :class:`jaxabc.Rollout` (index a vmapped one first).
+      result: the planned :class:`jaxabc.Result`, drawn underneath, or ``None``.
+      ax: a matplotlib axes; a new figure is made if ``None``.
+      title: axes title.
+
+    Returns:
+      The matplotlib axes.
+    """
+    import matplotlib.patches as mpatches
+
+    from jaxabc.avoidance import KEEP
+
+    ax = plot(scene, result, ax=ax, title=title, show_waypoints=False)
+    usv = np.asarray(run.usv)
+    movers = np.asarray(run.movers)
+    mask = np.asarray(scene.movers.mask, bool)
+    radius = np.asarray(scene.movers.radius)
+    n = usv.shape[0]
+    if bool(run.reached):  # after arrival the vehicle stays at the goal: cut there
+        at_goal = np.all(usv == usv[-1], -1)
+        n = n - int(np.argmax(~at_goal[::-1])) + 1 if not at_goal.all() else 1
+    usv, movers, rule = usv[:n], movers[:n], np.asarray(run.rule)[:n]
+    ok = bool(run.reached) and not bool(run.collided)
+    ax.plot(usv[:, 0], usv[:, 1], "-", color="tab:green" if ok else "tab:red", lw=1.5,
+            label=("executed" if ok else "executed (FAILED)")
+            + f", min sep. {float(run.min_separation):.2f}")
+    acted = rule != KEEP
+    if acted.any():
+        ax.plot(usv[acted, 0], usv[acted, 1], ".", color="tab:purple", ms=3,
+                label="avoidance rule acting")
+    if movers.shape[1] and mask.any():
+        d = np.linalg.norm(usv[:, None] - movers, axis=-1) - radius
+        d = np.where(mask[None], d, np.inf)
+        k, j = np.unravel_index(np.argmin(d), d.shape)
+        for m in np.nonzero(mask)[0]:
+            ax.plot(movers[:, m, 0], movers[:, m, 1], "-", color="tab:red", lw=0.6, alpha=0.6)
+            ax.add_patch(mpatches.Circle(movers[k, m], radius[m], color="tab:red", alpha=0.5))
+        ax.plot([usv[k, 0], movers[k, j, 0]], [usv[k, 1], movers[k, j, 1]], "k:", lw=1)
+        ax.plot(*usv[k], "o", color="k", ms=4, label="closest approach")
+    ax.legend(loc="upper right", fontsize=7)
+    return ax

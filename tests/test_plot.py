@@ -6,6 +6,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import jax  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -53,3 +54,27 @@ def test_plot_scene_only_on_given_axes(tiny_scene, tmp_path):
         assert (tmp_path / "scene.png").stat().st_size > 500
     finally:
         plt.close(fig)
+
+
+def test_plot_rollout_draws_the_executed_track(tmp_path):
+    path = np.array([[2.0, 10.0], [18.0, 10.0]], np.float32)
+    mv = jaxabc.Movers.constant_velocity([[12.0, 10.0]], [[-0.5, 0.0]], radius=0.3)
+    scene = jaxabc.Scene.from_grid(np.zeros((20, 20), bool), (2.0, 10.0), (18.0, 10.0),
+                                   movers=mv)
+    run = jaxabc.simulate(scene, path, key=jax.random.key(0), steps=300)
+    assert bool(run.reached)
+    ax = jaxabc.plot.rollout(scene, run, title="head-on")
+    try:
+        n_arrive = int(round(float(run.arrival_time) / 0.1))
+        track = next(ln for ln in ax.get_lines() if ln.get_label().startswith("executed"))
+        # The executed track stops at arrival (not 300 steps of standing at the goal).
+        assert abs(len(track.get_xdata()) - n_arrive) <= 1
+        np.testing.assert_allclose(track.get_xdata(), np.asarray(run.usv)[:len(
+            track.get_xdata()), 0])
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert any("avoidance rule acting" in t for t in labels)
+        assert any(f"min sep. {float(run.min_separation):.2f}" in t for t in labels)
+        ax.figure.savefig(tmp_path / "rollout.png")
+        assert (tmp_path / "rollout.png").stat().st_size > 1000
+    finally:
+        plt.close(ax.figure)
