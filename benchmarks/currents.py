@@ -4,11 +4,12 @@
     python benchmarks/currents.py [--seeds 3]
 
 For each scene the length-optimal plan (``Config()``) and the current-aware plans
-(``Config(variant="iabc", objective=...)``) are sailed by an independent NumPy integrator:
-bilinear current between cell centres, ground speed ``s = c.e + sqrt(V^2 - (c x e)^2)`` every
-0.01 cells, time = ``sum ds / s``. It also reports the largest crab angle ``asin(|c x e| / V)``
-and the slowest ground speed along the path. Every path reported feasible must stay within the
-crab limit (60 degrees) with positive ground speed; the script says so if one does not.
+(``Config(variant="iabc", objective=...)``) are sailed by the independent NumPy integrator of
+``tests/reference.py``: bilinear current between cell centres, ground speed
+``s = c.e + sqrt(V^2 - (c x e)^2)`` every 0.01 cells, time = ``sum ds / s``. It also reports
+the largest crab angle ``asin(|c x e| / V)`` and the slowest ground speed along the path. Every
+path reported feasible must stay within the crab limit (60 degrees) with positive ground speed;
+the script says so if one does not.
 """
 
 from __future__ import annotations
@@ -16,55 +17,29 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 import jax
 import numpy as np
 
-import jaxabc
-from jaxabc import currents
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _util  # noqa: E402
+import reference as ref  # noqa: E402
 
-try:
-    from . import _util
-except ImportError:
-    import _util
+import jaxabc  # noqa: E402
+from jaxabc import currents  # noqa: E402
 
 MAX_CRAB = math.pi / 3
 
 
-def bilinear(field, pts):
-    """The current at world points: bilinear between cell centres, clamped at the border."""
-    field = np.asarray(field, np.float64)
-    h, w = field.shape[:2]
-    r = np.clip(h - 0.5 - pts[:, 1], 0, h - 1)
-    c = np.clip(pts[:, 0] - 0.5, 0, w - 1)
-    r0, c0 = np.floor(r).astype(int), np.floor(c).astype(int)
-    r1, c1 = np.minimum(r0 + 1, h - 1), np.minimum(c0 + 1, w - 1)
-    fr, fc = (r - r0)[:, None], (c - c0)[:, None]
-    return ((1 - fr) * (1 - fc) * field[r0, c0] + (1 - fr) * fc * field[r0, c1]
-            + fr * (1 - fc) * field[r1, c0] + fr * fc * field[r1, c1])
-
-
-def sail(path, field, speed, ds=0.01):
-    """``(time, largest crab angle in degrees, slowest ground speed)``; time is inf if a stretch
-    is beyond the crab limit or has no ground speed."""
-    path = np.asarray(path, np.float64)
-    total, worst, slowest = 0.0, 0.0, math.inf
-    for a, b in zip(path[:-1], path[1:], strict=True):
-        d = b - a
-        length = float(np.hypot(*d))
-        if length < 1e-9:
-            continue
-        e = d / length
-        n = max(2, int(math.ceil(length / ds)))
-        c = bilinear(field, a + ((np.arange(n) + 0.5) / n)[:, None] * d)
-        sin_crab = np.abs(c[:, 0] * e[1] - c[:, 1] * e[0]) / speed
-        worst = max(worst, float(sin_crab.max()))
-        s = c @ e + np.sqrt(np.maximum(speed ** 2 - (sin_crab * speed) ** 2, 0.0))
-        s = np.where(sin_crab <= 1, s, -math.inf)
-        slowest = min(slowest, float(s.min()))
-        total += float(np.sum((length / n) / np.maximum(s, 1e-12)))
-    ok = worst <= math.sin(MAX_CRAB) + 1e-6 and slowest > 0
-    return (total if ok else math.inf), math.degrees(math.asin(min(worst, 1.0))), slowest
+def sail(path, field, speed):
+    """``(time, largest crab angle in degrees, slowest ground speed)`` by
+    ``tests/reference.py``; time is inf if a stretch is beyond the crab limit or has no ground
+    speed."""
+    t, worst, slowest = ref.sail(path, field, speed, ds=0.01, max_crab=MAX_CRAB)
+    return t, math.degrees(math.asin(min(worst, 1.0))), slowest
 
 
 def scenes():

@@ -545,3 +545,51 @@ def sampled_clearance(grid, path, spacing=0.01):
         t = np.linspace(0.0, 1.0, n + 1)[1:, None]
         samples.append(a + t * (b - a))
     return float(point_clearance(grid, np.concatenate(samples)).min())
+
+
+# --------------------------------------------------------------------------------------------
+# Sailing in a current
+# --------------------------------------------------------------------------------------------
+
+
+def bilinear_current(field, pts):
+    """The current ``(H, W, 2)`` at world points ``(N, 2)``: bilinear between cell centres,
+    clamped at the border."""
+    field = np.asarray(field, np.float64)
+    pts = np.asarray(pts, np.float64)
+    h, w = field.shape[:2]
+    r = np.clip(h - 0.5 - pts[:, 1], 0, h - 1)
+    c = np.clip(pts[:, 0] - 0.5, 0, w - 1)
+    r0, c0 = np.floor(r).astype(int), np.floor(c).astype(int)
+    r1, c1 = np.minimum(r0 + 1, h - 1), np.minimum(c0 + 1, w - 1)
+    fr, fc = (r - r0)[:, None], (c - c0)[:, None]
+    return ((1 - fr) * (1 - fc) * field[r0, c0] + (1 - fr) * fc * field[r0, c1]
+            + fr * (1 - fc) * field[r1, c0] + fr * fc * field[r1, c1])
+
+
+def sail(path, field, speed, ds=0.01, max_crab=math.pi / 3):
+    """Densely samples ``path`` in the current ``field``.
+
+    Returns ``(time, worst sin crab, slowest ground speed)``; time is ``integral ds / s`` with
+    ground speed ``s = c.e + sqrt(V^2 - (c x e)^2)``, inf once a sample is beyond the crab
+    limit or has no ground speed.
+    """
+    path = np.asarray(path, np.float64)
+    total, worst, slowest = 0.0, 0.0, math.inf
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        d = b - a
+        length = float(np.hypot(*d))
+        if length < 1e-9:
+            continue
+        e = d / length
+        n = max(2, int(math.ceil(length / ds)))
+        t = (np.arange(n) + 0.5) / n
+        c = bilinear_current(field, a + t[:, None] * d)
+        cross = np.abs(c[:, 0] * e[1] - c[:, 1] * e[0]) / speed
+        worst = max(worst, float(cross.max()))
+        s = c @ e + np.sqrt(np.maximum(speed ** 2 - (cross * speed) ** 2, 0.0))
+        s = np.where(cross <= 1, s, -math.inf)
+        slowest = min(slowest, float(s.min()))
+        total += float(np.sum((length / n) / np.maximum(s, 1e-12)))
+    ok = worst <= math.sin(max_crab) + 1e-6 and slowest > 0
+    return (total if ok else math.inf), worst, slowest

@@ -11,7 +11,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from scipy.ndimage import map_coordinates
 
 import jaxabc
 from jaxabc import colony, currents
@@ -28,42 +27,7 @@ def _np(tree):
     return jax.tree_util.tree_map(np.asarray, tree)
 
 
-# --------------------------------------------------------------------------------------------
-# Independent motion check (numpy / scipy)
-# --------------------------------------------------------------------------------------------
-
-
-def _bilinear(field, pts):
-    field = np.asarray(field, np.float64)
-    h, w = field.shape[:2]
-    rows = np.clip(h - 0.5 - pts[:, 1], 0, h - 1)
-    cols = np.clip(pts[:, 0] - 0.5, 0, w - 1)
-    return np.stack([map_coordinates(field[..., k], [rows, cols], order=1, mode="nearest")
-                     for k in range(2)], -1)
-
-
-def sail(path, field, speed, ds=0.01):
-    """Densely samples ``path``: ``(time, worst sin crab, slowest ground speed)``; time is
-    ``integral ds / s`` with s = c.e + sqrt(V^2 - (c x e)^2) (inf once a sample fails)."""
-    path = np.asarray(path, np.float64)
-    total, worst, slowest = 0.0, 0.0, math.inf
-    for a, b in zip(path[:-1], path[1:], strict=True):
-        d = b - a
-        length = float(np.hypot(*d))
-        if length < 1e-9:
-            continue
-        e = d / length
-        n = max(2, int(math.ceil(length / ds)))
-        t = (np.arange(n) + 0.5) / n
-        c = _bilinear(field, a + t[:, None] * d)
-        cross = np.abs(c[:, 0] * e[1] - c[:, 1] * e[0]) / speed
-        worst = max(worst, float(cross.max()))
-        s = c @ e + np.sqrt(np.maximum(speed ** 2 - (cross * speed) ** 2, 0.0))
-        s = np.where(cross <= 1, s, -math.inf)
-        slowest = min(slowest, float(s.min()))
-        total += float(np.sum((length / n) / np.maximum(s, 1e-12)))
-    ok = worst <= math.sin(MAX_CRAB) + 1e-6 and slowest > 0
-    return (total if ok else math.inf), worst, slowest
+sail = ref.sail  # independent motion check (NumPy): (time, worst sin crab, slowest speed)
 
 
 # --------------------------------------------------------------------------------------------
