@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import time
 from pathlib import Path
 
 import jax
@@ -283,7 +284,11 @@ def main():
             _, plan_s, r = _util.timed(one, mscene, key0, repeats=max(1, args.repeats // 2))
             evals[v].add(int(r.evaluations))
             path = r.path
-            reached, collided, arrive, sep = jax.device_get(sims[True](mscene, path, rkeys))
+            # Compiled ahead, so that the timed call is the rollouts alone.
+            sim_rules = sims[True].lower(mscene, path, rkeys).compile()
+            t0 = time.perf_counter()
+            reached, collided, arrive, sep = jax.device_get(sim_rules(mscene, path, rkeys))
+            sim_s = time.perf_counter() - t0
             b_reached, b_collided, _, b_sep = jax.device_get(sims[False](mscene, path, rkeys))
             t_nom = float(jax.device_get(nominal_sim(still, path, key0))[2])
             ok = reached & ~collided
@@ -301,7 +306,7 @@ def main():
                 f"{100 * reached.mean():.1f} %", f"{t_nom:.2f}",
                 f"{med:+.2f} ({100 * med / t_nom:+.1f} %)",
                 f"{float(np.min(sep)):.3f}", f"{float(np.median(sep)):.3f}",
-                f"{float(np.min(b_sep)):.3f}"])
+                f"{float(np.min(b_sep)):.3f}", f"{sim_s:.1f} s"])
     emit(f"### Moving obstacles: jaxabc.scenes.paper_movers(i), {args.rollouts} rollouts "
          "per scene and variant")
     emit()
@@ -309,7 +314,7 @@ def main():
         ["scene", "movers", "variant", "plan time", "length", "feasible", "success, rules",
          "success, no rules", "reached, rules", "arrival, no movers",
          "median overhead, rules", "min sep., rules", "median min sep., rules",
-         "min sep., no rules"], rows))
+         "min sep., no rules", f"{args.rollouts} rollouts, rules"], rows))
     emit()
     emit("success = reached and never closer than a mover's radius (jaxabc.simulate); 'no "
          "rules' follows the same path blindly. Overhead = arrival time with the rules minus "
@@ -317,7 +322,9 @@ def main():
          "that reached the goal. min sep. = smallest vehicle-mover distance minus the mover's "
          "radius over all rollouts (median min sep.: median over rollouts of each rollout's "
          "minimum). Plan time: jaxabc.solve alone on the mover scene, after compilation (iabc "
-         "re-evaluates whole polygons when movers are screened in).")
+         "re-evaluates whole polygons when movers are screened in). Rollouts: the vmapped "
+         "jaxabc.simulate call with the rules, wall time of one run after compilation (each "
+         "rollout stops once its vehicle has arrived; the call ends when the slowest has).")
     emit()
 
     ev = {v: sorted(evals[v]) for v in VARIANTS}

@@ -89,7 +89,7 @@ class Rollout(NamedTuple):
     """One simulated execution (a pytree; vmapped rollouts carry a leading axis)."""
 
     usv: jax.Array  # (T, 2) vehicle positions after each step
-    movers: jax.Array  # (T, M, 2) mover positions after each step
+    movers: jax.Array  # (T, M, 2) mover positions after each step (frozen after arrival)
     rule: jax.Array  # (T,) int32 rule that acted (see RULES)
     speed: jax.Array  # (T,) speed factor commanded (1 = nominal)
     reached: jax.Array  # () bool, arrived at the goal
@@ -340,6 +340,9 @@ def decide_safe(p, e, s_nom, k_now, m, vm, radius, live, walk, speed, room_left,
             jnp.where(ok, rule_idx, best))
 
 
+_CHUNK = 50  # simulation steps between checks for arrival
+
+
 class _State(NamedTuple):
     sigma: jax.Array  # () arc length along the path
     offset: jax.Array  # () lateral offset (left positive)
@@ -364,6 +367,11 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
         unit speed to cross the map twice.
       rules: apply the avoidance rules (``False``: follow the path blindly).
       params: :class:`AvoidParams`.
+
+    The mission ends when the vehicle arrives: from then on nothing moves, and the remaining
+    rows of the trajectories repeat the final state. Steps run in chunks of 50 and stop after
+    the chunk of arrival, so a single rollout costs what its mission takes, and a vmapped
+    batch what its slowest rollout takes.
 
     Returns:
       A :class:`Rollout`.
@@ -486,12 +494,46 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
         q = jnp.where(jnp.isfinite(arrived_t), path[-1], q)
         new = _State(sigma_new, off_new, k_new, pos, vel, t_new, arrived_t,
                      act.astype(jnp.int32))
-        return new, (q, pos, rule.astype(jnp.int32), k_new)
+        # The mission is over once the vehicle has arrived: everything stays as it was.
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(arrived, a, b), st, new)
+        return new, (q, jnp.where(arrived, st.pos, pos),
+                     jnp.where(arrived, KEEP, rule).astype(jnp.int32),
+                     jnp.where(arrived, st.k, k_new))
 
     init = _State(jnp.asarray(0.0, path.dtype), jnp.asarray(0.0, path.dtype),
                   jnp.asarray(1.0, path.dtype), mv.pos, mv.vel, jnp.asarray(0.0, path.dtype),
                   jnp.asarray(jnp.inf, path.dtype), jnp.asarray(0, jnp.int32))
-    final, (usv, mpos, rule, k) = jax.lax.scan(body, init, jax.random.split(key, steps))
+    # Steps run in chunks, and stop after the chunk in which the vehicle arrives (vmapped,
+    # once every rollout has arrived); the rows not simulated hold the frozen final state,
+    # exactly what further steps would have produced.
+    chunk = min(_CHUNK, steps)
+    n_chunks = -(-steps // chunk)
+    keys = jax.random.split(key, steps)
+    keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], n_chunks * chunk - steps, 0)])
+    m_count = mv.pos.shape[0]
+    bufs = (jnp.zeros((n_chunks * chunk, 2), path.dtype),
+            jnp.zeros((n_chunks * chunk, m_count, 2), path.dtype),
+            jnp.zeros((n_chunks * chunk,), jnp.int32),
+            jnp.zeros((n_chunks * chunk,), path.dtype))
+
+    def more(carry):
+        st, i, _ = carry
+        return (i < n_chunks) & ~jnp.isfinite(st.arrived)
+
+    def run_chunk(carry):
+        st, i, bufs = carry
+        st, outs = jax.lax.scan(body, st, jax.lax.dynamic_slice_in_dim(keys, i * chunk, chunk))
+        bufs = tuple(jax.lax.dynamic_update_slice_in_dim(b, o, i * chunk, 0)
+                     for b, o in zip(bufs, outs, strict=True))
+        return st, i + 1, bufs
+
+    final, done, (usv, mpos, rule, k) = jax.lax.while_loop(
+        more, run_chunk, (init, jnp.asarray(0, jnp.int32), bufs))
+    ran = jnp.arange(n_chunks * chunk) < done * chunk
+    usv = jnp.where(ran[:, None], usv, path[-1])[:steps]
+    mpos = jnp.where(ran[:, None, None], mpos, final.pos)[:steps]
+    rule = jnp.where(ran, rule, KEEP)[:steps]
+    k = jnp.where(ran, k, final.k)[:steps]
     # The mission ends on arrival: separations count up to and including that step.
     t_steps = dt * (jnp.arange(steps) + 1)
     underway = t_steps <= final.arrived + 0.5 * dt

@@ -408,3 +408,24 @@ def test_walker_in_a_corridor_is_never_hit():
     assert (r.rule != KEEP).any()
     clear = ref.point_clearance(g, r.usv.reshape(-1, 2))
     assert clear.min() >= float(scene.margin) - 1e-5
+
+
+def test_after_arrival_nothing_moves(encounters):
+    """The mission ends on arrival: every later row repeats the arrival state, also the rows
+    the chunked loop never simulated (steps=300, arrival near step 165)."""
+    for name in ("head_on", "overtake"):
+        mv, rolls = encounters[name]
+        r = rolls[True]
+        assert bool(r.reached)
+        k = int(round(float(r.arrival_time) / DT))  # the step that arrived (1-based)
+        assert 100 < k < 250
+        tail = slice(k - 1, None)
+        np.testing.assert_array_equal(r.usv[tail], np.broadcast_to(r.usv[k - 1],
+                                                                   r.usv[tail].shape))
+        np.testing.assert_allclose(r.usv[k - 1], [18.0, 10.0], atol=1e-5)
+        np.testing.assert_array_equal(r.movers[tail], np.broadcast_to(
+            r.movers[k - 1], r.movers[tail].shape))
+        assert np.all(r.rule[k:] == KEEP)
+        assert np.all(r.speed[k:] == r.speed[k - 1])
+        # Before arrival the mover did move.
+        assert not np.allclose(r.movers[0], r.movers[k - 2])
