@@ -384,6 +384,9 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
     h, w = scene.grid.shape[-2:]
     if steps is None:
         steps = int(round(4 * (h + w) / dt))
+    if int(steps) < 1:
+        raise ValueError(f"steps: must be >= 1, got {steps!r}")
+    steps = int(steps)
     padded = clearance.pad_blocked(scene.grid)
     seg = jnp.sqrt(jnp.sum(jnp.diff(path, axis=0) ** 2, -1))
     cum = jnp.concatenate([jnp.zeros(1, seg.dtype), jnp.cumsum(seg)])

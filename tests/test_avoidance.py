@@ -429,3 +429,12 @@ def test_after_arrival_nothing_moves(encounters):
         assert np.all(r.speed[k:] == r.speed[k - 1])
         # Before arrival the mover did move.
         assert not np.allclose(r.movers[0], r.movers[k - 2])
+
+
+def test_simulate_rejects_bad_settings():
+    scene = _open_scene()
+    path = jnp.array([[2.0, 10.0], [18.0, 10.0]])
+    with pytest.raises(ValueError, match="steps"):
+        avoidance.simulate(scene, path, key=jax.random.key(0), steps=0)
+    with pytest.raises(ValueError, match="samples"):
+        avoidance.simulate(scene, path, key=jax.random.key(0), params=AvoidParams(samples=1))
