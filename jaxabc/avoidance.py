@@ -411,29 +411,33 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
     clear_run = jnp.cumprod(clear_at(pts) >= scene.margin, -1)
     room_tab = jnp.sum(clear_run, -1) * (levels[0])  # (n_s, 2): room left, room right
 
-    def room_at(sig):
+    # Per column (x/y, left/right) so that lookups with many indices stay vectorised.
+    room_l, room_r = room_tab[:, 0], room_tab[:, 1]
+    gx, gy, nx, ny = g_base[:, 0], g_base[:, 1], g_n[:, 0], g_n[:, 1]
+
+    def sample(sig):
+        """Corridor samples around arc length ``sig`` (any shape): ``(i0, i1, fraction)``."""
         x = jnp.clip(sig / jnp.maximum(total, 1e-9), 0.0, 1.0) * (n_s - 1)
         i0 = jnp.floor(x).astype(jnp.int32)
-        i1 = jnp.minimum(i0 + 1, n_s - 1)
-        return jnp.minimum(room_tab[i0], room_tab[i1])
+        return i0, jnp.minimum(i0 + 1, n_s - 1), x - i0
+
+    def room(sig):
+        """Room ``(left, right)`` at ``sig``: the narrower of the two samples around it."""
+        i0, i1, _ = sample(sig)
+        return jnp.minimum(room_l[i0], room_l[i1]), jnp.minimum(room_r[i0], room_r[i1])
 
     def clip_off(sig, off):
-        r = room_at(sig)
-        return jnp.clip(off, -r[..., 1], r[..., 0])
+        """``off`` kept inside the corridor at ``sig``."""
+        left, right = room(sig)
+        return jnp.clip(off, -right, left)
 
     def track(sig, off):
-        """Predicted position at arc length ``sig`` and lateral offset ``off`` (any shape),
-        interpolated on the corridor's samples and kept inside the corridor."""
-        x = jnp.clip(sig / jnp.maximum(total, 1e-9), 0.0, 1.0) * (n_s - 1)
-        i0 = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, n_s - 2)
-        f = x - i0
-        r = jnp.minimum(room_tab[:, 0][i0], room_tab[:, 0][i0 + 1])
-        rr = jnp.minimum(room_tab[:, 1][i0], room_tab[:, 1][i0 + 1])
-        o = jnp.clip(off, -rr, r)
-        gx, gy = g_base[:, 0], g_base[:, 1]
-        x = gx[i0] + f * (gx[i0 + 1] - gx[i0]) + o * g_n[:, 0][i0]
-        y = gy[i0] + f * (gy[i0 + 1] - gy[i0]) + o * g_n[:, 1][i0]
-        return x, y
+        """Predicted position ``(x, y)`` at arc length ``sig`` and lateral offset ``off`` (any
+        shape), interpolated on the corridor's samples and kept inside the corridor."""
+        i0, i1, f = sample(sig)
+        o = clip_off(sig, off)
+        return (gx[i0] + f * (gx[i1] - gx[i0]) + o * nx[i0],
+                gy[i0] + f * (gy[i1] - gy[i0]) + o * ny[i0])
 
     def body(st: _State, k):
         pos, vel = _mov.advance(st.pos, st.vel, mv, k, dt, padded, h, w)
@@ -447,12 +451,12 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
         s_fast = jnp.where(jnp.isfinite(s_fast), jnp.maximum(s_fast, s_nom), s_nom)
         arrived = jnp.isfinite(st.arrived)
         if rules and mv.pos.shape[0] > 0:
-            r_now = room_at(st.sigma)
+            left, right = room(st.sigma)
             full = params.aside_offset - 1e-3
 
             rule, target, side, act = decide_safe(
                 p, e, s_nom, st.k, pos, vel, mv.radius, mv.mask, mv.walk, mv.speed,
-                r_now[0] >= full, r_now[1] >= full, track, st.sigma, st.offset, v0,
+                left >= full, right >= full, track, st.sigma, st.offset, v0,
                 st.prev, params)
         else:
             rule, target, side = jnp.asarray(KEEP), jnp.asarray(1.0), jnp.asarray(0.0)
@@ -468,16 +472,16 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
         speed_ground = jnp.where(k_new > 1.0, s_nom + (k_new - 1.0) / (params.fast_factor - 1.0)
                                  * (s_fast - s_nom), k_new * s_nom)
         sigma_new = jnp.clip(st.sigma + speed_ground * dt, 0.0, total)
+        back = st.offset - jnp.clip(st.offset, -step, step)  # one step towards the track
         # Stay inside the corridor; where it narrows faster than the vehicle can move back
         # towards its track, wait there while moving back.
         off_in = clip_off(sigma_new, off_new)
         squeezed = jnp.abs(off_in - st.offset) > step + 1e-6
         sigma_new = jnp.where(squeezed, st.sigma, sigma_new)
-        off_new = jnp.where(squeezed, st.offset - jnp.clip(st.offset, -step, step), off_in)
+        off_new = jnp.where(squeezed, back, off_in)
         # Off the track, keep the static margin: if the offset position is not clear, move
         # back towards the track instead (no jumps), and if even that is not clear, hold the
         # position along the track while returning.
-        back = st.offset - jnp.clip(st.offset, -step, step)
 
         def pos_at(sig, off):
             b, ee = _along(path, cum, sig)

@@ -328,7 +328,7 @@ def test_monte_carlo_clearance_and_free_water(monte_carlo):
 def _brute_separation(params, sigma, offset, k_now, s_nom, v0, m, vm, radius, walk, speed):
     """Per action: max over escapes of min over a dense time grid of the worst-case separation
     (a random walker as a disc growing at its speed), on the straight track ``y = offset``."""
-    codes, ks, sides = (np.asarray(a, np.float64) for a in avoidance._actions(params))
+    _, ks, sides = (np.asarray(a, np.float64) for a in avoidance._actions(params))
     fb = np.asarray(avoidance._fallbacks(params))
     t = np.linspace(0.0, params.horizon, 4001)
     dt = t[1] - t[0]
