@@ -9,6 +9,7 @@ from jaxabc import (
     gridsearch,
     io,
     movers,
+    progress,
     scenes,
     smooth,
 )
@@ -48,6 +49,7 @@ __all__ = [
     "pad_scene",
     "path_cost",
     "path_length",
+    "progress",
     "scenes",
     "serial_to_xy",
     "simulate",
