@@ -50,6 +50,7 @@ track, the vehicle waits while moving back).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -63,6 +64,7 @@ from jaxabc import movers as _mov
 RULES = ("keep", "slow", "stop", "speed", "aside", "back")
 KEEP, SLOW, STOP, SPEED, ASIDE, BACK = range(6)
 _PRIORITY = jnp.array([0, 2, 5, 1, 3, 4])  # by code: stop > back > aside > slow > speed > keep
+_FASTER = 0.05  # the vehicle counts as faster than a mover ahead by this much speed
 
 
 class AvoidParams(NamedTuple):
@@ -83,30 +85,29 @@ class AvoidParams(NamedTuple):
     buffer: float = 0.1  # predicted worst-case separation beyond a mover's radius that is safe
     samples: int = 13  # time samples of the prediction over the horizon
     worst_case: bool = True  # a random walker may be anywhere it can reach (else 5 headings)
+    back_factor: float = -0.5  # speed factor when backing off along the path
 
 
 class Rollout(NamedTuple):
-    """One simulated execution (a pytree; vmapped rollouts carry a leading axis)."""
+    """One simulated execution (a pytree; vmapped rollouts carry a leading axis).
+
+    Row ``i`` of the per-step fields is the state after step ``i`` (time ``(i + 1) dt``); the
+    vehicle decided step ``i``'s action seeing the movers where ``movers[i]`` has them.
+    """
 
     usv: jax.Array  # (T, 2) vehicle positions after each step
     movers: jax.Array  # (T, M, 2) mover positions after each step (frozen after arrival)
-    rule: jax.Array  # (T,) int32 rule that acted (see RULES)
-    speed: jax.Array  # (T,) speed factor commanded (1 = nominal)
-    reached: jax.Array  # () bool, arrived at the goal
-    collided: jax.Array  # () bool, separation below a mover's radius at a step before arrival
+    rule: jax.Array  # (T,) int32 rule in force during the step (see RULES)
+    speed: jax.Array  # (T,) speed factor reached after the step (1 = nominal), rate-limited
+    #                   towards the action's factor at the acceleration limit
+    reached: jax.Array  # () bool, ended within GOAL_TOLERANCE of scene.goal
+    collided: jax.Array  # () bool, separation below a mover's radius at a step up to arrival
     arrival_time: jax.Array  # () time of arrival (inf if not reached)
     min_separation: jax.Array  # () smallest vehicle-mover distance minus that mover's radius
-    min_clearance: jax.Array  # () smallest clearance from the static obstacles
+    min_clearance: jax.Array  # () smallest clearance from the static obstacles (capped at 2)
 
 
-def _along(path, cum, sigma):
-    """Point and unit tangent at arc length ``sigma`` of a polyline."""
-    m = path.shape[0]
-    i = jnp.clip(jnp.searchsorted(cum, sigma, side="right") - 1, 0, m - 2)
-    seg = path[i + 1] - path[i]
-    ln = jnp.maximum(cum[i + 1] - cum[i], 1e-9)
-    t = jnp.clip((sigma - cum[i]) / ln, 0.0, 1.0)
-    return path[i] + t * seg, seg / ln
+GOAL_TOLERANCE = 1e-3  # cells: a path must end this close to scene.goal; reached = this close
 
 
 def time_to_point(s, v, a):
@@ -177,7 +178,7 @@ def decide(p, e, v_usv, m, vm, radius, live, room_left, room_right, params: Avoi
 
     room_away = jnp.where(side > 0, room_left, room_right)
     v_along = vms * along
-    faster = v_usv > v_along + 0.05
+    faster = v_usv > v_along + _FASTER
     rule = jnp.full(m.shape[:1], KEEP, jnp.int32)
     # Same direction ahead (Fig. 5): equal speed -> keep; faster -> pass if room, else stop.
     rule = jnp.where(same & faster, jnp.where(room_away, ASIDE, STOP), rule)
@@ -201,18 +202,20 @@ def decide(p, e, v_usv, m, vm, radius, live, room_left, room_right, params: Avoi
 # either side.
 def _actions(params: AvoidParams):
     f, sl = params.fast_factor, params.slow_factor
+    bk = params.back_factor
     acts = [(KEEP, 1.0, 0.0), (SLOW, sl, 0.0), (STOP, 0.0, 0.0), (SPEED, f, 0.0),
-            (BACK, -0.5, 0.0)]
+            (BACK, bk, 0.0)]
     for side in (1.0, -1.0):
         acts += [(ASIDE, f, side), (ASIDE, 1.0, side), (ASIDE, sl, side), (ASIDE, 0.0, side),
-                 (BACK, -0.5, side)]
+                 (BACK, bk, side)]
     codes, ks, sides = (np.array(c) for c in zip(*acts, strict=True))
     return codes.astype(np.int32), ks.astype(np.float32), sides.astype(np.float32)
 
 
 def _action_factor(code, params: AvoidParams):
     return jnp.select([code == SLOW, code == STOP, code == SPEED, code == ASIDE, code == BACK],
-                      [params.slow_factor, 0.0, params.fast_factor, params.fast_factor, -0.5],
+                      [params.slow_factor, 0.0, params.fast_factor, params.fast_factor,
+                       params.back_factor],
                       1.0)
 
 
@@ -224,8 +227,30 @@ def _fallbacks(params: AvoidParams):
     return np.nonzero((ks <= 0.0) | (ks >= params.fast_factor))[0]
 
 
-def predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, live, walk,
-                         speed, params: AvoidParams):
+class Vehicle(NamedTuple):
+    """The vehicle as the rules see it at one step."""
+
+    p: jax.Array  # (2,) position
+    e: jax.Array  # (2,) unit direction of the path at its arc length
+    s_nom: jax.Array  # () nominal speed over ground along e (the current included)
+    k: jax.Array  # () speed factor now (1 = nominal)
+    sigma: jax.Array  # () arc length along the path
+    offset: jax.Array  # () lateral offset from the path, left positive
+    v0: jax.Array  # () through-water speed of the vehicle
+
+
+class MoverView(NamedTuple):
+    """The movers as the rules see them at one step (``(M,)``-leading arrays)."""
+
+    pos: jax.Array  # (M, 2) positions
+    vel: jax.Array  # (M, 2) velocities
+    radius: jax.Array  # (M,) disc radii
+    live: jax.Array  # (M,) bool, the ones that count
+    walk: jax.Array  # (M,) bool, random walkers (may turn at any moment)
+    speed: jax.Array  # (M,) random-walk speeds
+
+
+def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams):
     """Worst predicted approach (minus radius) of each candidate action over the horizon.
 
     Each candidate action is held for ``commit`` time and then followed by the best of the
@@ -239,11 +264,16 @@ def predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, 
     otherwise it keeps its heading or turns now to one of the four compass directions and the
     closest of those five futures counts. Between two time samples the separation is bounded
     from below by the two sampled values and how far both parties can move in between, so a fast
-    pass between samples is not missed.
+    pass between samples is not missed. Only the vehicle's ``sigma, offset, k, s_nom, v0`` and
+    the movers' fields are read.
 
     Returns:
-      ``(A,)`` separations for the actions of :func:`_actions`.
+      ``(A,)`` separations for the actions of :func:`_actions` (``inf`` with no live mover).
     """
+    sigma, offset, k_now, s_nom, v0 = (vehicle.sigma, vehicle.offset, vehicle.k, vehicle.s_nom,
+                                       vehicle.v0)
+    m, vm, radius, live = movers.pos, movers.vel, movers.radius, movers.live
+    walk, speed = movers.walk, movers.speed
     _, ks, sides = _actions(params)
     fb = _fallbacks(params)
     n_a, n_f, n_tau = ks.shape[0], fb.shape[0], params.samples
@@ -302,48 +332,241 @@ def predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, 
     return jnp.max(worst, 1)
 
 
-def decide_safe(p, e, s_nom, k_now, m, vm, radius, live, walk, speed, room_left, room_right,
-                track, sigma, offset, v0, prev, params: AvoidParams):
+
+def predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, live, walk,
+                         speed, params: AvoidParams):
+    """:func:`separations` with the vehicle's and movers' fields as positional arguments
+    (kept for existing callers)."""
+    return separations(track, Vehicle(None, None, s_nom, k_now, sigma, offset, v0),
+                       MoverView(m, vm, radius, live, walk, speed), params)
+
+
+# Scores of the candidate actions in :func:`choose`: a safe action always beats an unsafe one
+# (SAFE_BONUS); among safe ones, speed first, then separation beyond the buffer (counted up to
+# MARGIN_CAP), then staying on the track, then sticking to the previous action; among unsafe
+# ones, the largest separation (sticking to the previous action breaks near-ties).
+SAFE_BONUS = 10.0
+W_MARGIN = 0.3
+MARGIN_CAP = 0.5
+W_SIDE = 0.1
+W_STICK = 0.2
+W_STICK_UNSAFE = 0.02
+
+
+class Observation(NamedTuple):
+    """What the vehicle sees at a step (the policy's input)."""
+
+    vehicle: Vehicle
+    movers: MoverView  # live = every unmasked mover
+    room_left: jax.Array  # () bool, stepping aside fully to the left keeps the static margin
+    room_right: jax.Array  # () bool, same to the right
+    prev: jax.Array  # () int32 index into _actions of the previous step's action
+
+
+class Action(NamedTuple):
+    """What the policy commands for a step."""
+
+    rule: jax.Array  # () int32 code recorded for the step (see RULES)
+    target: jax.Array  # () speed factor to approach at the acceleration limit
+    side: jax.Array  # () lateral target: +1 aside to the left, -1 to the right, 0 the track
+    index: jax.Array  # () int32 index into _actions (-> Observation.prev of the next step)
+
+
+def near_mask(obs: Observation, params: AvoidParams):
+    """``(M,)`` live movers within the safety distance of the vehicle."""
+    d = jnp.sqrt(jnp.sum((obs.movers.pos - obs.vehicle.p) ** 2, -1))
+    return obs.movers.live & (d < params.safe_distance)
+
+
+def choose(obs: Observation, track, params: AvoidParams) -> Action:
     """The paper's rule, checked against the predicted closest approach.
 
     The rule of :func:`decide` acts if its predicted separation (with a way out after it,
-    :func:`predicted_separation`) keeps ``buffer``. Otherwise, among the candidate actions
+    :func:`separations`) keeps ``buffer``. Otherwise, among the candidate actions
     that keep ``buffer``, the one that makes the most progress along the path acts (ties
     broken towards more separation, staying on the track, and the previous step's action, so
     the vehicle sticks to a manoeuvre instead of dithering); if none does, the one with the
     largest predicted separation. The code of the action taken is what the rollout records.
-
-    Returns:
-      ``(rule, speed_factor, side, action_index)``.
     """
-    rule, side = decide(p, e, k_now * s_nom, m, vm, radius, live, room_left, room_right,
-                        params)
-    near = live & (jnp.sqrt(jnp.sum((m - p) ** 2, -1)) < params.safe_distance)
-    sep = predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, near,
-                               walk, speed, params)
+    veh, mv = obs.vehicle, obs.movers
+    rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius, mv.live,
+                        obs.room_left, obs.room_right, params)
+    near = near_mask(obs, params)
+    sep = separations(track, veh, mv._replace(live=near), params)
     codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
     default_k = _action_factor(codes, params)
     match = (codes == rule) & (ks == default_k) & (sides == jnp.where(rule == ASIDE, side, 0.0))
     rule_idx = jnp.argmax(jnp.where(match, sep, -jnp.inf))
     safe = sep >= params.buffer
-    is_prev = jnp.arange(codes.shape[0]) == prev
+    is_prev = jnp.arange(codes.shape[0]) == obs.prev
     score = jnp.where(
         safe,
-        10.0 + ks + 0.3 * jnp.minimum(sep - params.buffer, 0.5) - 0.1 * jnp.abs(sides)
-        + 0.2 * is_prev,
-        sep + 0.02 * is_prev)
+        SAFE_BONUS + ks + W_MARGIN * jnp.minimum(sep - params.buffer, MARGIN_CAP)
+        - W_SIDE * jnp.abs(sides) + W_STICK * is_prev,
+        sep + W_STICK_UNSAFE * is_prev)
     best = jnp.argmax(score)
     ok = safe[rule_idx]
-    return (jnp.where(ok, rule, codes[best]),
-            jnp.where(ok, _action_factor(rule, params), ks[best]),
-            jnp.where(ok, jnp.where(rule == ASIDE, side, 0.0), sides[best]),
-            jnp.where(ok, rule_idx, best))
+    return Action(jnp.where(ok, rule, codes[best]).astype(jnp.int32),
+                  jnp.where(ok, _action_factor(rule, params), ks[best]),
+                  jnp.where(ok, jnp.where(rule == ASIDE, side, 0.0), sides[best]),
+                  jnp.where(ok, rule_idx, best).astype(jnp.int32))
 
 
-_CHUNK = 50  # simulation steps between checks for arrival
+def decide_safe(p, e, s_nom, k_now, m, vm, radius, live, walk, speed, room_left, room_right,
+                track, sigma, offset, v0, prev, params: AvoidParams):
+    """:func:`choose` with the observation's fields as positional arguments (kept for
+    existing callers).
+
+    Returns:
+      ``(rule, speed_factor, side, action_index)``.
+    """
+    obs = Observation(Vehicle(p, e, s_nom, k_now, sigma, offset, v0),
+                      MoverView(m, vm, radius, live, walk, speed), room_left, room_right, prev)
+    return tuple(choose(obs, track, params))
 
 
-class _State(NamedTuple):
+def _keep(dtype):
+    """The action when nothing is near: keep going on the track (what :func:`choose` returns
+    then, without computing the prediction)."""
+    return Action(jnp.asarray(KEEP, jnp.int32), jnp.asarray(1.0, dtype),
+                  jnp.asarray(0.0, dtype), jnp.asarray(0, jnp.int32))
+
+
+# --------------------------------------------------------------------------------------------
+# simulate() in parts: the corridor, the environment (reset / observe / step), the policies, a
+# scan that stops when done, and the summary.
+# --------------------------------------------------------------------------------------------
+
+CORRIDOR_SAMPLES = 20  # corridor samples per cell of (H + W): n_s = 20 (H + W) along the path
+CORRIDOR_LEVELS = 9  # lateral offsets tabulated per side, up to aside_offset
+CHUNK = 50  # simulation steps between checks for arrival
+DEFAULT_CROSSINGS = 4  # default steps: enough time to sail (H + W) this many times at unit speed
+ARRIVE_SIGMA = 1e-4  # arrived: this close to the path's end along it ...
+ARRIVE_OFFSET = 1e-3  # ... and this close to the track
+SQUEEZE_TOL = 1e-6  # lateral move beyond one step's aside_speed * dt that counts as squeezed
+ROOM_FULL_TOL = 1e-3  # room to step aside counts as full within this of aside_offset
+_CHUNK = CHUNK  # old name
+
+
+def _along(path, cum, sigma):
+    """Point and unit tangent at arc length ``sigma`` of a polyline."""
+    m = path.shape[0]
+    i = jnp.clip(jnp.searchsorted(cum, sigma, side="right") - 1, 0, m - 2)
+    seg = path[i + 1] - path[i]
+    ln = jnp.maximum(cum[i + 1] - cum[i], 1e-9)
+    t = jnp.clip((sigma - cum[i]) / ln, 0.0, 1.0)
+    return path[i] + t * seg, seg / ln
+
+
+class Corridor(NamedTuple):
+    """The path and the water around it that keeps the static margin (built once per path by
+    :func:`corridor`; it does not depend on the key, so vmapped rollouts share it)."""
+
+    path: jax.Array  # (P, 2) the planned path
+    cum: jax.Array  # (P,) arc length at each vertex
+    gx: jax.Array  # (n_s,) x of the path at n_s evenly spaced arc lengths
+    gy: jax.Array  # (n_s,) y
+    nx: jax.Array  # (n_s,) x of the left unit normal there
+    ny: jax.Array  # (n_s,) y
+    room_l: jax.Array  # (n_s,) how far the vehicle may step to the left, every offset in
+    #                    between keeping the static margin (multiples of aside_offset / 9)
+    room_r: jax.Array  # (n_s,) same to the right
+
+    @property
+    def total(self):
+        """Length of the path."""
+        return self.cum[-1]
+
+    def along(self, sig):
+        """Point and unit tangent of the path at arc length ``sig`` (a scalar)."""
+        return _along(self.path, self.cum, sig)
+
+    def pose(self, sig, off):
+        """Position at arc length ``sig`` and lateral offset ``off`` (scalars), exact."""
+        b, e = self.along(sig)
+        return b + off * jnp.stack([-e[1], e[0]])
+
+    def sample(self, sig):
+        """Corridor samples around arc length ``sig`` (any shape): ``(i0, i1, fraction)``."""
+        n_s = self.gx.shape[0]
+        x = jnp.clip(sig / jnp.maximum(self.total, 1e-9), 0.0, 1.0) * (n_s - 1)
+        i0 = jnp.floor(x).astype(jnp.int32)
+        return i0, jnp.minimum(i0 + 1, n_s - 1), x - i0
+
+    def room(self, sig):
+        """Room ``(left, right)`` at ``sig``: the narrower of the two samples around it."""
+        i0, i1, _ = self.sample(sig)
+        return (jnp.minimum(self.room_l[i0], self.room_l[i1]),
+                jnp.minimum(self.room_r[i0], self.room_r[i1]))
+
+    def clip(self, sig, off):
+        """``off`` kept inside the corridor at ``sig``."""
+        left, right = self.room(sig)
+        return jnp.clip(off, -right, left)
+
+    def track(self, sig, off):
+        """Predicted position ``(x, y)`` at arc length ``sig`` and lateral offset ``off`` (any
+        shape), interpolated on the corridor's samples and kept inside the corridor."""
+        i0, i1, f = self.sample(sig)
+        o = self.clip(sig, off)
+        return (self.gx[i0] + f * (self.gx[i1] - self.gx[i0]) + o * self.nx[i0],
+                self.gy[i0] + f * (self.gy[i1] - self.gy[i0]) + o * self.ny[i0])
+
+
+def corridor(scene, path, params: AvoidParams) -> Corridor:
+    """The :class:`Corridor` of ``path`` in ``scene`` for stepping aside up to
+    ``params.aside_offset``: at each of ``n_s = 20 (H + W)`` arc lengths, how far the vehicle
+    may step to either side with every offset in between keeping ``scene.margin``."""
+    h, w = scene.grid.shape[-2:]
+    padded = clearance.pad_blocked(scene.grid)
+    seg = jnp.sqrt(jnp.sum(jnp.diff(path, axis=0) ** 2, -1))
+    cum = jnp.concatenate([jnp.zeros(1, seg.dtype), jnp.cumsum(seg)])
+    n_s = CORRIDOR_SAMPLES * (h + w)
+    levels = jnp.linspace(0.0, params.aside_offset, CORRIDOR_LEVELS + 1)[1:]
+    sig_grid = jnp.linspace(0.0, cum[-1], n_s)
+    g_base, g_e = jax.vmap(lambda sg: _along(path, cum, sg))(sig_grid)
+    g_n = jnp.stack([-g_e[:, 1], g_e[:, 0]], -1)
+    lr = jnp.array([1.0, -1.0])
+    pts = (g_base[:, None, None] + (lr[:, None] * levels[None])[None, :, :, None]
+           * g_n[:, None, None])  # (n_s, 2, L, 2)
+    clear_run = jnp.cumprod(clearance.point_clearance(pts, padded, h, w) >= scene.margin, -1)
+    room_tab = jnp.sum(clear_run, -1) * (levels[0])  # (n_s, 2): room left, room right
+    return Corridor(path, cum, g_base[:, 0], g_base[:, 1], g_n[:, 0], g_n[:, 1],
+                    room_tab[:, 0], room_tab[:, 1])
+
+
+class Env(NamedTuple):
+    """Everything a rollout reads that does not change from step to step."""
+
+    corridor: Corridor
+    movers: _mov.Movers  # the scene's movers (radius, speed, kinds, mask)
+    padded: jax.Array  # clearance.pad_blocked(scene.grid)
+    current: jax.Array  # (H, W, 2) scene.current
+    v0: jax.Array  # () scene.usv_speed
+    margin: jax.Array  # () scene.margin
+    dt: float  # time step (static)
+    shape: tuple  # (H, W) (static)
+    params: AvoidParams  # (static)
+
+    def clear_at(self, q):
+        """Clearance of points ``q (..., 2)`` from the static obstacles (capped at 2)."""
+        return clearance.point_clearance(q, self.padded, *self.shape)
+
+
+def make_env(scene, path, *, dt: float = 0.1, params: AvoidParams | None = None) -> Env:
+    """The :class:`Env` of a scene and a path (validated: see :func:`simulate`)."""
+    params = AvoidParams() if params is None else params
+    path = _check(scene, path, dt, 1, params)
+    return Env(corridor(scene, path, params), scene.movers, clearance.pad_blocked(scene.grid),
+               scene.current, scene.usv_speed, scene.margin, float(dt),
+               tuple(int(s) for s in scene.grid.shape[-2:]), params)
+
+
+class EnvState(NamedTuple):
+    """The state of a rollout between steps. Within a step the movers move first and the
+    vehicle then reacts to what it sees, so ``pos, vel`` already hold the movers of the next
+    step (:func:`reset` makes step 0's move)."""
+
     sigma: jax.Array  # () arc length along the path
     offset: jax.Array  # () lateral offset (left positive)
     k: jax.Array  # () speed factor
@@ -354,194 +577,177 @@ class _State(NamedTuple):
     prev: jax.Array  # () int32 index of the last candidate action taken
 
 
-def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
-             rules: bool = True, params: AvoidParams | None = None) -> Rollout:
-    """Simulates the vehicle following a planned path among the scene's movers.
+_State = EnvState  # old name
 
-    Args:
-      scene: an unbatched :class:`jaxabc.Scene` (its movers, current and speed).
-      result: a :class:`jaxabc.Result` (its ``path``) or a path array ``(M, 2)``.
-      key: PRNG key for the movers' random walk; ``jax.vmap`` over keys for Monte Carlo.
-      dt: time step.
-      steps: number of steps (static); default ``4 (H + W) / dt``, enough for a vehicle of
-        unit speed to cross the map twice.
-      rules: apply the avoidance rules (``False``: follow the path blindly).
-      params: :class:`AvoidParams`.
 
-    The mission ends when the vehicle arrives: from then on nothing moves, and the remaining
-    rows of the trajectories repeat the final state. Steps run in chunks of 50 and stop after
-    the chunk of arrival, so a single rollout costs what its mission takes, and a vmapped
-    batch what its slowest rollout takes.
+class Frame(NamedTuple):
+    """What one step records (the per-step rows of a :class:`Rollout`)."""
+
+    usv: jax.Array  # (2,) vehicle position after the step
+    movers: jax.Array  # (M, 2) mover positions during the step
+    rule: jax.Array  # () int32 rule in force
+    speed: jax.Array  # () speed factor after the step
+
+
+def observe(state: EnvState, env: Env) -> Observation:
+    """The policy's :class:`Observation` of a state."""
+    c, mv = env.corridor, env.movers
+    base, e = c.along(state.sigma)
+    p = base + state.offset * jnp.stack([-e[1], e[0]])
+    s_nom = _ground_speed(p, e, env, 1.0)
+    s_nom = jnp.where(jnp.isfinite(s_nom), jnp.maximum(s_nom, 0.0), 0.0)
+    left, right = c.room(state.sigma)
+    full = env.params.aside_offset - ROOM_FULL_TOL
+    return Observation(Vehicle(p, e, s_nom, state.k, state.sigma, state.offset, env.v0),
+                       MoverView(state.pos, state.vel, mv.radius, mv.mask, mv.walk, mv.speed),
+                       left >= full, right >= full, state.prev)
+
+
+def _ground_speed(p, e, env: Env, factor):
+    """Speed over ground along ``e`` at ``p`` at ``factor`` times the through-water speed."""
+    c = _cur.current_at(p, env.current)
+    s, _, _ = _cur.motion(e, c, factor * env.v0)
+    return s
+
+
+def rules_policy(obs: Observation, env: Env) -> Action:
+    """The avoidance rules (:func:`choose`); the prediction is skipped when no mover is within
+    the safety distance (the rules then keep going on the track)."""
+    if obs.movers.pos.shape[0] == 0:
+        return _keep(obs.vehicle.s_nom.dtype)
+    dtype = obs.vehicle.s_nom.dtype
+    return jax.lax.cond(jnp.any(near_mask(obs, env.params)),
+                        lambda o: choose(o, env.corridor.track, env.params),
+                        lambda o: _keep(dtype), obs)
+
+
+def blind_policy(obs: Observation, env: Env) -> Action:
+    """Follows the path at the nominal speed whatever the movers do."""
+    return _keep(obs.vehicle.s_nom.dtype)
+
+
+def reset(key, scene, env: Env) -> tuple[Observation, EnvState]:
+    """The first state (the vehicle at the path's start, the movers after step 0's move with
+    ``key``) and its observation."""
+    dtype = env.corridor.path.dtype
+    pos, vel = _mov.advance(scene.movers.pos, scene.movers.vel, env.movers, key, env.dt,
+                            env.padded, *env.shape)
+    st = EnvState(jnp.asarray(0.0, dtype), jnp.asarray(0.0, dtype), jnp.asarray(1.0, dtype),
+                  pos, vel, jnp.asarray(0.0, dtype), jnp.asarray(jnp.inf, dtype),
+                  jnp.asarray(0, jnp.int32))
+    return observe(st, env), st
+
+
+def step(key, state: EnvState, action: Action, env: Env):
+    """One step: the vehicle carries out ``action`` (at the acceleration and lateral-speed
+    limits, inside the corridor, never into the static margin), then the movers make the next
+    step's move with ``key``. Once the vehicle has arrived nothing moves any more.
 
     Returns:
-      A :class:`Rollout`.
+      ``(observation, state, frame)``.
     """
-    params = AvoidParams() if params is None else params
-    if params.samples < 2 or not params.horizon > 0:
-        raise ValueError(f"params: need samples >= 2 and horizon > 0, got samples="
-                         f"{params.samples}, horizon={params.horizon}")
-    path = result.path if hasattr(result, "path") else jnp.asarray(result)
-    h, w = scene.grid.shape[-2:]
-    if steps is None:
-        steps = int(round(4 * (h + w) / dt))
-    if int(steps) < 1:
-        raise ValueError(f"steps: must be >= 1, got {steps!r}")
-    steps = int(steps)
-    padded = clearance.pad_blocked(scene.grid)
-    seg = jnp.sqrt(jnp.sum(jnp.diff(path, axis=0) ** 2, -1))
-    cum = jnp.concatenate([jnp.zeros(1, seg.dtype), jnp.cumsum(seg)])
-    total = cum[-1]
-    mv = scene.movers
-    v0 = scene.usv_speed
+    c, params, dt = env.corridor, env.params, env.dt
+    st = state
+    total = c.total
+    base, e = c.along(st.sigma)
+    p = base + st.offset * jnp.stack([-e[1], e[0]])
+    s_nom = _ground_speed(p, e, env, 1.0)
+    s_nom = jnp.where(jnp.isfinite(s_nom), jnp.maximum(s_nom, 0.0), 0.0)  # as observed
+    s_fast = _ground_speed(p, e, env, params.fast_factor)
+    s_fast = jnp.where(jnp.isfinite(s_fast), jnp.maximum(s_fast, s_nom), s_nom)
+    arrived = jnp.isfinite(st.arrived)
+    rule = jnp.where(arrived, KEEP, action.rule)
+    target = jnp.where(arrived, 1.0, action.target)
+    dk = params.accel * dt / jnp.maximum(env.v0, 1e-6)
+    k_new = st.k + jnp.clip(target - st.k, -dk, dk)
+    # Lateral motion: step aside, or drift back to the track; never into the margin.
+    lat_target = action.side * params.aside_offset
+    lat = params.aside_speed * dt
+    off_new = st.offset + jnp.clip(lat_target - st.offset, -lat, lat)
+    speed_ground = jnp.where(k_new > 1.0, s_nom + (k_new - 1.0) / (params.fast_factor - 1.0)
+                             * (s_fast - s_nom), k_new * s_nom)
+    sigma_new = jnp.clip(st.sigma + speed_ground * dt, 0.0, total)
+    back = st.offset - jnp.clip(st.offset, -lat, lat)  # one step towards the track
+    # Stay inside the corridor; where it narrows faster than the vehicle can move back
+    # towards its track, wait there while moving back.
+    off_in = c.clip(sigma_new, off_new)
+    squeezed = jnp.abs(off_in - st.offset) > lat + SQUEEZE_TOL
+    sigma_new = jnp.where(squeezed, st.sigma, sigma_new)
+    off_new = jnp.where(squeezed, back, off_in)
+    # Off the track, keep the static margin: if the offset position is not clear, move
+    # back towards the track instead (no jumps), and if even that is not clear, hold the
+    # position along the track while returning.
+    ok1 = env.clear_at(c.pose(sigma_new, off_new)) >= env.margin
+    ok2 = env.clear_at(c.pose(sigma_new, back)) >= env.margin
+    off_new = jnp.where(ok1, off_new, back)
+    sigma_new = jnp.where(ok1 | ok2, sigma_new, st.sigma)
+    sigma_new = jnp.where(arrived, total, sigma_new)
+    t_new = st.t + dt
+    done = (sigma_new >= total - ARRIVE_SIGMA) & (jnp.abs(off_new) < ARRIVE_OFFSET)
+    arrived_t = jnp.where(arrived, st.arrived, jnp.where(done, t_new, jnp.inf))
+    q = c.pose(sigma_new, off_new)
+    q = jnp.where(jnp.isfinite(arrived_t), c.path[-1], q)
+    # The movers' next move, unless the mission is over.
+    pos, vel = _mov.advance(st.pos, st.vel, env.movers, key, dt, env.padded, *env.shape)
+    over = jnp.isfinite(arrived_t)
+    pos = jnp.where(over, st.pos, pos)
+    vel = jnp.where(over, st.vel, vel)
+    new = EnvState(sigma_new, off_new, k_new, pos, vel, t_new, arrived_t,
+                   action.index.astype(jnp.int32))
+    # The mission is over once the vehicle has arrived: everything stays as it was.
+    new = jax.tree_util.tree_map(lambda a, b: jnp.where(arrived, a, b), st, new)
+    frame = Frame(q, st.pos, jnp.where(arrived, KEEP, rule).astype(jnp.int32),
+                  jnp.where(arrived, st.k, k_new))
+    return observe(new, env), new, frame
 
-    def clear_at(q):
-        return clearance.point_clearance(q, padded, h, w)
 
-    # The corridor around the path: at each of n_s arc lengths, how far the vehicle may step
-    # to the left / right with every offset in between keeping the static margin. Computed
-    # once per path (it does not depend on the key, so vmapped rollouts share it).
-    n_s = 20 * (h + w)
-    levels = jnp.linspace(0.0, params.aside_offset, 10)[1:]
-    sig_grid = jnp.linspace(0.0, total, n_s)
-    g_base, g_e = jax.vmap(lambda sg: _along(path, cum, sg))(sig_grid)
-    g_n = jnp.stack([-g_e[:, 1], g_e[:, 0]], -1)
-    lr = jnp.array([1.0, -1.0])
-    pts = (g_base[:, None, None] + (lr[:, None] * levels[None])[None, :, :, None]
-           * g_n[:, None, None])  # (n_s, 2, L, 2)
-    clear_run = jnp.cumprod(clear_at(pts) >= scene.margin, -1)
-    room_tab = jnp.sum(clear_run, -1) * (levels[0])  # (n_s, 2): room left, room right
+def scan_until(f, init, xs, *, chunk: int, done):
+    """``lax.scan(f, init, xs)`` in chunks of ``chunk`` steps that stops after the chunk in
+    which ``done(carry)`` became true (vmapped: once it is true for every element).
 
-    # Per column (x/y, left/right) so that lookups with many indices stay vectorised.
-    room_l, room_r = room_tab[:, 0], room_tab[:, 1]
-    gx, gy, nx, ny = g_base[:, 0], g_base[:, 1], g_n[:, 0], g_n[:, 1]
-
-    def sample(sig):
-        """Corridor samples around arc length ``sig`` (any shape): ``(i0, i1, fraction)``."""
-        x = jnp.clip(sig / jnp.maximum(total, 1e-9), 0.0, 1.0) * (n_s - 1)
-        i0 = jnp.floor(x).astype(jnp.int32)
-        return i0, jnp.minimum(i0 + 1, n_s - 1), x - i0
-
-    def room(sig):
-        """Room ``(left, right)`` at ``sig``: the narrower of the two samples around it."""
-        i0, i1, _ = sample(sig)
-        return jnp.minimum(room_l[i0], room_l[i1]), jnp.minimum(room_r[i0], room_r[i1])
-
-    def clip_off(sig, off):
-        """``off`` kept inside the corridor at ``sig``."""
-        left, right = room(sig)
-        return jnp.clip(off, -right, left)
-
-    def track(sig, off):
-        """Predicted position ``(x, y)`` at arc length ``sig`` and lateral offset ``off`` (any
-        shape), interpolated on the corridor's samples and kept inside the corridor."""
-        i0, i1, f = sample(sig)
-        o = clip_off(sig, off)
-        return (gx[i0] + f * (gx[i1] - gx[i0]) + o * nx[i0],
-                gy[i0] + f * (gy[i1] - gy[i0]) + o * ny[i0])
-
-    def body(st: _State, k):
-        pos, vel = _mov.advance(st.pos, st.vel, mv, k, dt, padded, h, w)
-        base, e = _along(path, cum, st.sigma)
-        n = jnp.stack([-e[1], e[0]])
-        p = base + st.offset * n
-        c = _cur.current_at(p, scene.current)
-        s_nom, _, _ = _cur.motion(e, c, v0)
-        s_nom = jnp.where(jnp.isfinite(s_nom), jnp.maximum(s_nom, 0.0), 0.0)
-        s_fast, _, _ = _cur.motion(e, c, params.fast_factor * v0)
-        s_fast = jnp.where(jnp.isfinite(s_fast), jnp.maximum(s_fast, s_nom), s_nom)
-        arrived = jnp.isfinite(st.arrived)
-        if rules and mv.pos.shape[0] > 0:
-            left, right = room(st.sigma)
-            full = params.aside_offset - 1e-3
-
-            rule, target, side, act = decide_safe(
-                p, e, s_nom, st.k, pos, vel, mv.radius, mv.mask, mv.walk, mv.speed,
-                left >= full, right >= full, track, st.sigma, st.offset, v0,
-                st.prev, params)
-        else:
-            rule, target, side = jnp.asarray(KEEP), jnp.asarray(1.0), jnp.asarray(0.0)
-            act = jnp.asarray(0)
-        rule = jnp.where(arrived, KEEP, rule)
-        target = jnp.where(arrived, 1.0, target)
-        dk = params.accel * dt / jnp.maximum(v0, 1e-6)
-        k_new = st.k + jnp.clip(target - st.k, -dk, dk)
-        # Lateral motion: step aside, or drift back to the track; never into the margin.
-        lat_target = side * params.aside_offset
-        step = params.aside_speed * dt
-        off_new = st.offset + jnp.clip(lat_target - st.offset, -step, step)
-        speed_ground = jnp.where(k_new > 1.0, s_nom + (k_new - 1.0) / (params.fast_factor - 1.0)
-                                 * (s_fast - s_nom), k_new * s_nom)
-        sigma_new = jnp.clip(st.sigma + speed_ground * dt, 0.0, total)
-        back = st.offset - jnp.clip(st.offset, -step, step)  # one step towards the track
-        # Stay inside the corridor; where it narrows faster than the vehicle can move back
-        # towards its track, wait there while moving back.
-        off_in = clip_off(sigma_new, off_new)
-        squeezed = jnp.abs(off_in - st.offset) > step + 1e-6
-        sigma_new = jnp.where(squeezed, st.sigma, sigma_new)
-        off_new = jnp.where(squeezed, back, off_in)
-        # Off the track, keep the static margin: if the offset position is not clear, move
-        # back towards the track instead (no jumps), and if even that is not clear, hold the
-        # position along the track while returning.
-
-        def pos_at(sig, off):
-            b, ee = _along(path, cum, sig)
-            return b + off * jnp.stack([-ee[1], ee[0]])
-
-        ok1 = clear_at(pos_at(sigma_new, off_new)) >= scene.margin
-        ok2 = clear_at(pos_at(sigma_new, back)) >= scene.margin
-        off_new = jnp.where(ok1, off_new, back)
-        sigma_new = jnp.where(ok1 | ok2, sigma_new, st.sigma)
-        sigma_new = jnp.where(arrived, total, sigma_new)
-        base_new, e_new = _along(path, cum, sigma_new)
-        n_new = jnp.stack([-e_new[1], e_new[0]])
-        t_new = st.t + dt
-        done = (sigma_new >= total - 1e-4) & (jnp.abs(off_new) < 1e-3)
-        arrived_t = jnp.where(arrived, st.arrived, jnp.where(done, t_new, jnp.inf))
-        q = base_new + off_new * n_new
-        q = jnp.where(jnp.isfinite(arrived_t), path[-1], q)
-        new = _State(sigma_new, off_new, k_new, pos, vel, t_new, arrived_t,
-                     act.astype(jnp.int32))
-        # The mission is over once the vehicle has arrived: everything stays as it was.
-        new = jax.tree_util.tree_map(lambda a, b: jnp.where(arrived, a, b), st, new)
-        return new, (q, jnp.where(arrived, st.pos, pos),
-                     jnp.where(arrived, KEEP, rule).astype(jnp.int32),
-                     jnp.where(arrived, st.k, k_new))
-
-    init = _State(jnp.asarray(0.0, path.dtype), jnp.asarray(0.0, path.dtype),
-                  jnp.asarray(1.0, path.dtype), mv.pos, mv.vel, jnp.asarray(0.0, path.dtype),
-                  jnp.asarray(jnp.inf, path.dtype), jnp.asarray(0, jnp.int32))
-    # Steps run in chunks, and stop after the chunk in which the vehicle arrives (vmapped,
-    # once every rollout has arrived); the rows not simulated hold the frozen final state,
-    # exactly what further steps would have produced.
-    chunk = min(_CHUNK, steps)
+    Returns:
+      ``(carry, ys, n)``: the final carry, the stacked outputs (rows from ``n`` on were not
+      run and hold zeros) and ``n``, the number of steps run (whole chunks, at most the
+      length of ``xs``).
+    """
+    steps = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    chunk = min(chunk, steps)
     n_chunks = -(-steps // chunk)
-    keys = jax.random.split(key, steps)
-    keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], n_chunks * chunk - steps, 0)])
-    m_count = mv.pos.shape[0]
-    bufs = (jnp.zeros((n_chunks * chunk, 2), path.dtype),
-            jnp.zeros((n_chunks * chunk, m_count, 2), path.dtype),
-            jnp.zeros((n_chunks * chunk,), jnp.int32),
-            jnp.zeros((n_chunks * chunk,), path.dtype))
+    pad = n_chunks * chunk - steps
+    xs = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, 0)]), xs)
+    x0 = jax.tree_util.tree_map(lambda a: a[0], xs)
+    y_shape = jax.eval_shape(lambda c, x: f(c, x)[1], init, x0)
+    bufs = jax.tree_util.tree_map(lambda s: jnp.zeros((n_chunks * chunk,) + s.shape, s.dtype),
+                                  y_shape)
 
     def more(carry):
-        st, i, _ = carry
-        return (i < n_chunks) & ~jnp.isfinite(st.arrived)
+        c, i, _ = carry
+        return (i < n_chunks) & ~done(c)
 
     def run_chunk(carry):
-        st, i, bufs = carry
-        st, outs = jax.lax.scan(body, st, jax.lax.dynamic_slice_in_dim(keys, i * chunk, chunk))
-        bufs = tuple(jax.lax.dynamic_update_slice_in_dim(b, o, i * chunk, 0)
-                     for b, o in zip(bufs, outs, strict=True))
-        return st, i + 1, bufs
+        c, i, bufs = carry
+        part = jax.tree_util.tree_map(lambda a: jax.lax.dynamic_slice_in_dim(a, i * chunk,
+                                                                             chunk), xs)
+        c, outs = jax.lax.scan(f, c, part)
+        bufs = jax.tree_util.tree_map(
+            lambda b, o: jax.lax.dynamic_update_slice_in_dim(b, o, i * chunk, 0), bufs, outs)
+        return c, i + 1, bufs
 
-    final, done, (usv, mpos, rule, k) = jax.lax.while_loop(
-        more, run_chunk, (init, jnp.asarray(0, jnp.int32), bufs))
-    ran = jnp.arange(n_chunks * chunk) < done * chunk
-    usv = jnp.where(ran[:, None], usv, path[-1])[:steps]
-    mpos = jnp.where(ran[:, None, None], mpos, final.pos)[:steps]
-    rule = jnp.where(ran, rule, KEEP)[:steps]
-    k = jnp.where(ran, k, final.k)[:steps]
-    # The mission ends on arrival: separations count up to and including that step.
+    final, i, ys = jax.lax.while_loop(more, run_chunk, (init, jnp.asarray(0, jnp.int32), bufs))
+    ys = jax.tree_util.tree_map(lambda a: a[:steps], ys)
+    return final, ys, jnp.minimum(i * chunk, steps)
+
+
+def summarize(final: EnvState, frames: Frame, n_run, env: Env, goal) -> Rollout:
+    """The :class:`Rollout` of a run: rows from ``n_run`` on (not simulated, the mission being
+    over) repeat the final state; separations count up to and including the arrival step."""
+    c, mv, dt = env.corridor, env.movers, env.dt
+    steps = frames.rule.shape[0]
+    ran = jnp.arange(steps) < n_run
+    usv = jnp.where(ran[:, None], frames.usv, c.path[-1])
+    mpos = jnp.where(ran[:, None, None], frames.movers, final.pos)
+    rule = jnp.where(ran, frames.rule, KEEP)
+    k = jnp.where(ran, frames.speed, final.k)
     t_steps = dt * (jnp.arange(steps) + 1)
     underway = t_steps <= final.arrived + 0.5 * dt
     if mv.pos.shape[0] > 0:
@@ -549,10 +755,133 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
         sep = jnp.where(mv.mask[None] & underway[:, None], sep, jnp.inf)
         min_sep = jnp.min(sep)
     else:
-        min_sep = jnp.asarray(jnp.inf, path.dtype)
+        min_sep = jnp.asarray(jnp.inf, usv.dtype)
+    at_goal = jnp.sqrt(jnp.sum((usv[-1] - goal) ** 2)) <= GOAL_TOLERANCE
     return Rollout(
         usv=usv, movers=mpos, rule=rule, speed=k,
-        reached=jnp.isfinite(final.arrived), collided=min_sep < 0,
+        reached=jnp.isfinite(final.arrived) & at_goal, collided=min_sep < 0,
         arrival_time=final.arrived, min_separation=min_sep,
-        min_clearance=jnp.min(clear_at(usv)),
+        min_clearance=jnp.min(env.clear_at(usv)),
     )
+
+
+def _is_concrete(x):
+    return not isinstance(x, jax.core.Tracer)
+
+
+def _check(scene, path, dt, steps, params):
+    """Validates simulate's arguments in Python; returns the path as an array."""
+    if not hasattr(scene, "grid") or not hasattr(scene, "movers"):
+        raise ValueError(f"scene: expected a jaxabc.Scene, got {type(scene).__name__}")
+    if np.ndim(scene.grid) != 2:
+        raise ValueError(f"scene: expected an unbatched Scene (grid (H, W)), got grid shape "
+                         f"{np.shape(scene.grid)}; vmap over a batch, or index one scene")
+    h, w = np.shape(scene.grid)
+    if np.shape(scene.current) != (h, w, 2):
+        raise ValueError(f"scene: current has shape {np.shape(scene.current)}, expected "
+                         f"{(h, w, 2)} for grid {(h, w)}")
+    m = np.shape(scene.movers.pos)
+    if len(m) != 2 or m[1] != 2 or any(np.shape(a) != m[:1] for a in (
+            scene.movers.radius, scene.movers.speed, scene.movers.turn_time,
+            scene.movers.walk, scene.movers.mask)) or np.shape(scene.movers.vel) != m:
+        raise ValueError(f"scene: movers' fields disagree in shape (pos {m}); expected an "
+                         "unbatched Movers with (M, 2) pos/vel and (M,) others")
+    if not isinstance(dt, (int, float, np.integer, np.floating)) or isinstance(dt, bool):
+        raise ValueError(f"dt: expected a Python number > 0 (static), got {dt!r}")
+    if not (math.isfinite(float(dt)) and float(dt) > 0):
+        raise ValueError(f"dt: must be a finite number > 0, got {dt!r}")
+    if steps is not None:
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)):
+            raise ValueError(f"steps: expected an integer >= 1, got {steps!r}")
+        if int(steps) < 1:
+            raise ValueError(f"steps: must be >= 1, got {steps!r}")
+    if not isinstance(params, AvoidParams):
+        raise ValueError(f"params: expected an AvoidParams, got {type(params).__name__}")
+    if params.samples < 2 or not params.horizon > 0:
+        raise ValueError(f"params: need samples >= 2 and horizon > 0, got samples="
+                         f"{params.samples}, horizon={params.horizon}")
+    if not params.fast_factor > 1.0:
+        raise ValueError(f"params: fast_factor must be > 1, got {params.fast_factor}")
+    path = path.path if hasattr(path, "path") else path
+    if not hasattr(path, "shape"):
+        path = np.asarray(path, np.float32)
+    if path.ndim != 2 or path.shape[1] != 2 or path.shape[0] < 2:
+        raise ValueError(f"result: expected a path of shape (P, 2) with P >= 2 (or a Result), "
+                         f"got shape {tuple(path.shape)}")
+    if _is_concrete(path) and _is_concrete(scene.goal) and _is_concrete(scene.start):
+        pa = np.asarray(path, np.float64)
+        if not np.all(np.isfinite(pa)):
+            raise ValueError("result: the path has non-finite points")
+        for name, i, want in (("start", 0, scene.start), ("goal", -1, scene.goal)):
+            gap = float(np.linalg.norm(pa[i] - np.asarray(want, np.float64)))
+            if not gap <= GOAL_TOLERANCE:
+                raise ValueError(f"result: the path {'starts' if i == 0 else 'ends'} at "
+                                 f"{tuple(pa[i].round(4))}, {gap:.3g} from scene.{name} "
+                                 f"{tuple(np.asarray(want).round(4))} (tolerance "
+                                 f"{GOAL_TOLERANCE})")
+    return jnp.asarray(path)
+
+
+def default_steps(scene, dt: float) -> int:
+    """Default step count: ``4 (H + W) / dt``, time for a vehicle of unit speed to cross the
+    map twice."""
+    h, w = np.shape(scene.grid)[-2:]
+    return int(round(DEFAULT_CROSSINGS * (h + w) / dt))
+
+
+def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
+             rules: bool = True, params: AvoidParams | None = None) -> Rollout:
+    """Simulates the vehicle following a planned path among the scene's movers.
+
+    Args:
+      scene: an unbatched :class:`jaxabc.Scene` (its movers, current and speed).
+      result: a :class:`jaxabc.Result` (its ``path``) or a path array ``(P, 2)``, ``P >= 2``,
+        from ``scene.start`` to ``scene.goal`` (within ``GOAL_TOLERANCE``; checked when the
+        path is concrete).
+      key: PRNG key for the movers' random walk; ``jax.vmap`` over keys for Monte Carlo.
+      dt: time step, a finite Python number > 0 (static).
+      steps: number of steps, an integer >= 1 (static); default ``4 (H + W) / dt``, enough
+        for a vehicle of unit speed to cross the map twice.
+      rules: apply the avoidance rules (``False``: follow the path blindly).
+      params: :class:`AvoidParams`.
+
+    The mission ends when the vehicle arrives: from then on nothing moves, and the remaining
+    rows of the trajectories repeat the final state. Steps run in chunks of ``CHUNK`` and stop
+    after the chunk of arrival, so a single rollout costs what its mission takes, and a
+    vmapped batch what its slowest rollout takes (:func:`simulate_batch` does not wait for
+    the slowest). ``reached`` is True when the vehicle arrived at the path's end and ended
+    within ``GOAL_TOLERANCE`` of ``scene.goal``.
+
+    Raises:
+      ValueError: a batched scene, a path of the wrong shape or not from start to goal, bad
+        ``dt``, ``steps`` or ``params``.
+
+    Returns:
+      A :class:`Rollout`.
+
+    Examples:
+      >>> import jax, numpy as np, jaxabc
+      >>> mv = jaxabc.Movers.constant_velocity([[6.0, 2.0]], [[-0.5, 0.0]])
+      >>> sc = jaxabc.Scene.from_grid(np.zeros((4, 8), bool), (1.0, 2.0), (7.0, 2.0), movers=mv)
+      >>> run = jaxabc.simulate(sc, np.array([[1.0, 2.0], [7.0, 2.0]]), key=jax.random.key(0))
+      >>> bool(run.reached), bool(run.collided)
+      (True, False)
+    """
+    params = AvoidParams() if params is None else params
+    _check(scene, result, dt, steps, params)
+    steps = default_steps(scene, dt) if steps is None else int(steps)
+    env = make_env(scene, result, dt=dt, params=params)
+    policy = rules_policy if rules else blind_policy
+    keys = jax.random.split(key, steps)
+    obs, st = reset(keys[0], scene, env)
+    # Step i's movers move with keys[i]: reset made step 0's move, step i makes step i + 1's.
+    nxt = jnp.concatenate([keys[1:], keys[-1:]])
+
+    def tick(carry, k):
+        obs, st = carry
+        obs, st, frame = step(k, st, policy(obs, env), env)
+        return (obs, st), frame
+
+    (_, final), frames, n_run = scan_until(tick, (obs, st), nxt, chunk=CHUNK,
+                                           done=lambda c: jnp.isfinite(c[1].arrived))
+    return summarize(final, frames, n_run, env, scene.goal)

@@ -301,8 +301,10 @@ def test_monte_carlo_separation_recomputed(monte_carlo):
         sep = separation(one, mv)
         assert float(one.min_separation) == pytest.approx(sep, abs=1e-5)
         assert bool(one.collided) == (sep < 0)
+        # reached agrees with an independent distance-to-goal check.
+        at_goal = np.linalg.norm(one.usv[-1].astype(np.float64) - [18.0, 18.0])
+        assert bool(one.reached) == (at_goal <= avoidance.GOAL_TOLERANCE)
         if bool(one.reached):
-            np.testing.assert_allclose(one.usv[-1], [18.0, 18.0], atol=1e-5)
             assert math.isfinite(float(one.arrival_time))
         else:
             assert float(one.arrival_time) == math.inf
@@ -434,7 +436,61 @@ def test_after_arrival_nothing_moves(encounters):
 def test_simulate_rejects_bad_settings():
     scene = _open_scene()
     path = jnp.array([[2.0, 10.0], [18.0, 10.0]])
+    key = jax.random.key(0)
     with pytest.raises(ValueError, match="steps"):
-        avoidance.simulate(scene, path, key=jax.random.key(0), steps=0)
+        avoidance.simulate(scene, path, key=key, steps=0)
     with pytest.raises(ValueError, match="samples"):
-        avoidance.simulate(scene, path, key=jax.random.key(0), params=AvoidParams(samples=1))
+        avoidance.simulate(scene, path, key=key, params=AvoidParams(samples=1))
+    for dt in (0, 0.0, -0.1, math.nan, math.inf, "0.1", True, None):
+        with pytest.raises(ValueError, match="^dt"):
+            avoidance.simulate(scene, path, key=key, dt=dt)
+    for steps in (2.5, 2.0, -3, True, "10", np.float32(3)):
+        with pytest.raises(ValueError, match="^steps"):
+            avoidance.simulate(scene, path, key=key, steps=steps)
+    with pytest.raises(ValueError, match="^params"):
+        avoidance.simulate(scene, path, key=key, params=AvoidParams(fast_factor=1.0))
+
+
+def test_simulate_rejects_paths_that_miss_start_or_goal():
+    scene = _open_scene()  # start (2, 10), goal (18, 10)
+    key = jax.random.key(0)
+    cases = {"ends": [[2.0, 10.0], [10.0, 10.0]],  # half a path
+             "starts": [[3.0, 10.0], [18.0, 10.0]]}
+    for word, path in cases.items():
+        with pytest.raises(ValueError, match=f"^result: the path {word} at"):
+            avoidance.simulate(scene, np.array(path), key=key)
+    for path in ([[2.0, 10.0]], np.zeros((3, 3)), np.zeros(4), [[2.0, 10.0], [np.nan, 1.0]]):
+        with pytest.raises(ValueError, match="^result"):
+            avoidance.simulate(scene, np.array(path), key=key)
+    # Within the stated tolerance is fine (nothing is compiled: steps is rejected after).
+    ok = np.array([[2.0, 10.0], [18.0 + 0.5 * avoidance.GOAL_TOLERANCE, 10.0]])
+    with pytest.raises(ValueError, match="^steps"):
+        avoidance.simulate(scene, ok, key=key, steps=0)
+
+
+def test_simulate_rejects_batched_and_mismatched_scenes():
+    scene = _open_scene()
+    path = np.array([[2.0, 10.0], [18.0, 10.0]])
+    batch = jaxabc.stack_scenes([scene, scene])
+    with pytest.raises(ValueError, match="^scene: expected an unbatched"):
+        avoidance.simulate(batch, path, key=jax.random.key(0))
+    with pytest.raises(ValueError, match="^scene: current"):
+        avoidance.simulate(scene._replace(current=scene.current[:5]), path,
+                           key=jax.random.key(0))
+    mv = Movers.constant_velocity([[5.0, 5.0]], [[0.0, 0.0]])
+    bad = _open_scene(mv)
+    bad = bad._replace(movers=bad.movers._replace(radius=np.ones(2, np.float32)))
+    with pytest.raises(ValueError, match="^scene: movers"):
+        avoidance.simulate(bad, path, key=jax.random.key(0))
+    with pytest.raises(ValueError, match="^scene"):
+        avoidance.simulate(path, path, key=jax.random.key(0))
+
+
+def test_traced_path_short_of_the_goal_is_not_reached():
+    """Under jit the path cannot be checked in Python; reached still means at scene.goal."""
+    scene = _open_scene(goal=(10.0, 14.0))  # shapes as in the first simulate test: no compile
+    short = jnp.array([[2.0, 10.0], [10.0, 10.0], [10.0, 12.0]])
+    r = _np(simulate(scene, short, key=jax.random.key(0), dt=DT, steps=200))
+    assert math.isfinite(float(r.arrival_time))  # it did get to the end of its path
+    assert np.linalg.norm(r.usv[-1] - [10.0, 14.0]) > 1.9
+    assert not bool(r.reached)
