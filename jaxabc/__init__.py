@@ -13,7 +13,7 @@ from jaxabc import (
     scenes,
     smooth,
 )
-from jaxabc.avoidance import AvoidParams, Rollout, simulate
+from jaxabc.avoidance import AvoidParams, Rollout, simulate, simulate_batch
 from jaxabc.cost import CostParams, path_cost, path_length
 from jaxabc.currents import travel_time
 from jaxabc.movers import Movers
@@ -53,6 +53,7 @@ __all__ = [
     "scenes",
     "serial_to_xy",
     "simulate",
+    "simulate_batch",
     "smooth",
     "solve",
     "solve_batch",

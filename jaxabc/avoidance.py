@@ -50,6 +50,7 @@ track, the vehicle waits while moving back).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -256,8 +257,9 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
     Each candidate action is held for ``commit`` time and then followed by the best of the
     escape manoeuvres of :func:`_fallbacks` for the rest of the ``horizon``: an action counts as
     safe when *some* way out remains after it, not only when it is safe to hold forever. The
-    vehicle is extrapolated *along its path* (``track(sigma, offset) -> (x, y)``, arrays of any
-    shape) with the speed factors reached at the acceleration limit, stepping aside at
+    vehicle is extrapolated *along its path* (a :class:`Corridor`, or any
+    ``track(sigma, offset) -> (x, y)`` on arrays of one shape) with the speed factors reached
+    at the acceleration limit, stepping aside at
     ``aside_speed`` up to ``aside_offset`` (or drifting back to the track). Constant-velocity
     movers are extrapolated. A random walker turns at random times, so with ``worst_case`` it
     may be anywhere within ``speed * t`` of where it is now (a disc that grows with time);
@@ -282,21 +284,30 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
     rate = params.accel / jnp.maximum(v0, 1e-6)  # of the speed factor, per unit time
     # Speed factor and lateral offset per time sample, action and fallback: rate-limited
     # towards the action's values until ``commit``, then towards the fallback's.
-    tc = jnp.minimum(tau, params.commit)[:, None]  # (n_tau, 1)
-    t2 = jnp.maximum(tau - params.commit, 0.0)[:, None]
+    tc = jnp.minimum(tau, params.commit)[:, None, None]  # (n_tau, 1, 1)
+    t2 = jnp.maximum(tau - params.commit, 0.0)[:, None, None]
 
     def ramp(x0, first, then, r):
         xc = x0 + jnp.clip(first - x0, -r * tc, r * tc)
         return xc + jnp.clip(then - xc, -r * t2, r * t2)
 
-    # (action, fallback) pairs flattened onto the last axis (long trailing axes vectorise).
-    ka, kf = np.repeat(ks, n_f), np.tile(ks[fb], n_a)
-    sa, sf = np.repeat(sides, n_f), np.tile(sides[fb], n_a)
-    k = ramp(k_now, ka, kf, rate)  # (n_tau, A * F)
-    off = ramp(offset, params.aside_offset * sa, params.aside_offset * sf, params.aside_speed)
-    dist = jnp.concatenate([jnp.zeros((1, n_a * n_f)),
+    # (action, fallback) pairs: the distance along the path depends on the action's speed
+    # factor (few distinct values) and the fallback, the lateral offset on the action's side
+    # (three values) and the fallback; both are computed on those small grids and expanded to
+    # the actions by static slices.
+    ka, ka_idx = np.unique(ks, return_inverse=True)
+    sa, sa_idx = np.unique(sides, return_inverse=True)
+    k = ramp(k_now, ka[:, None], ks[fb][None, :], rate)  # (n_tau, speeds, F)
+    off = ramp(offset, params.aside_offset * sa[:, None], params.aside_offset * sides[fb][None],
+               params.aside_speed)  # (n_tau, sides, F)
+    dist = jnp.concatenate([jnp.zeros((1,) + k.shape[1:]),
                             jnp.cumsum(0.5 * (k[1:] + k[:-1]) * s_nom * dt, 0)], 0)
-    qx, qy = track(sigma + dist, off)  # (n_tau, A * F) each
+    if isinstance(track, Corridor):
+        qx, qy = track.track_grid(sigma + dist, off, ka_idx.reshape(-1), sa_idx.reshape(-1))
+    else:
+        qx, qy = track(sigma + _expand(dist, ka_idx.reshape(-1)),
+                       _expand(off, sa_idx.reshape(-1)))
+    qx, qy = qx.reshape(n_tau, n_a * n_f), qy.reshape(n_tau, n_a * n_f)  # action-major
     # Movers' hypotheses on a middle axis: (M * H, 1); x and y kept apart.
     if params.worst_case:
         hx = jnp.where(walk, 0.0, vm[:, 0])  # (M,)
@@ -512,6 +523,40 @@ class Corridor(NamedTuple):
         return (self.gx[i0] + f * (self.gx[i1] - self.gx[i0]) + o * self.nx[i0],
                 self.gy[i0] + f * (self.gy[i1] - self.gy[i0]) + o * self.ny[i0])
 
+    def track_grid(self, sig, off, si, oi):
+        """``track(sig[:, si], off[:, oi])`` for ``(n, a, f)`` and ``(n, b, f)`` arrays and
+        static index arrays ``si, oi`` (``(p,)``), with the path looked up once per ``sig``.
+
+        Returns:
+          ``(x, y)``, each ``(n, p, f)``.
+        """
+        i0, i1, f = self.sample(sig)
+        left = _expand(jnp.minimum(self.room_l[i0], self.room_l[i1]), si)
+        right = _expand(jnp.minimum(self.room_r[i0], self.room_r[i1]), si)
+        o = jnp.clip(_expand(off, oi), -right, left)
+        bx = _expand(self.gx[i0] + f * (self.gx[i1] - self.gx[i0]), si)
+        by = _expand(self.gy[i0] + f * (self.gy[i1] - self.gy[i0]), si)
+        return bx + o * _expand(self.nx[i0], si), by + o * _expand(self.ny[i0], si)
+
+
+def _expand(x, idx):
+    """``x[:, idx]`` for a static index array, built from slices and broadcasts of runs of
+    consecutive or repeated indices (XLA runs those far faster than a gather)."""
+    parts, i = [], 0
+    while i < len(idx):
+        j = i + 1
+        if j < len(idx) and idx[j] == idx[i]:
+            while j < len(idx) and idx[j] == idx[i]:
+                j += 1
+            part = x[:, idx[i]:idx[i] + 1]
+            parts.append(jnp.broadcast_to(part, part.shape[:1] + (j - i,) + part.shape[2:]))
+        else:
+            while j < len(idx) and idx[j] == idx[j - 1] + 1:
+                j += 1
+            parts.append(x[:, idx[i]:idx[j - 1] + 1])
+        i = j
+    return jnp.concatenate(parts, 1) if len(parts) > 1 else parts[0]
+
 
 def corridor(scene, path, params: AvoidParams) -> Corridor:
     """The :class:`Corridor` of ``path`` in ``scene`` for stepping aside up to
@@ -556,7 +601,10 @@ class Env(NamedTuple):
 def make_env(scene, path, *, dt: float = 0.1, params: AvoidParams | None = None) -> Env:
     """The :class:`Env` of a scene and a path (validated: see :func:`simulate`)."""
     params = AvoidParams() if params is None else params
-    path = _check(scene, path, dt, 1, params)
+    return _env(scene, _check(scene, path, dt, 1, params), dt, params)
+
+
+def _env(scene, path, dt, params) -> Env:
     return Env(corridor(scene, path, params), scene.movers, clearance.pad_blocked(scene.grid),
                scene.current, scene.usv_speed, scene.margin, float(dt),
                tuple(int(s) for s in scene.grid.shape[-2:]), params)
@@ -617,7 +665,7 @@ def rules_policy(obs: Observation, env: Env) -> Action:
         return _keep(obs.vehicle.s_nom.dtype)
     dtype = obs.vehicle.s_nom.dtype
     return jax.lax.cond(jnp.any(near_mask(obs, env.params)),
-                        lambda o: choose(o, env.corridor.track, env.params),
+                        lambda o: choose(o, env.corridor, env.params),
                         lambda o: _keep(dtype), obs)
 
 
@@ -885,3 +933,206 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
     (_, final), frames, n_run = scan_until(tick, (obs, st), nxt, chunk=CHUNK,
                                            done=lambda c: jnp.isfinite(c[1].arrived))
     return summarize(final, frames, n_run, env, scene.goal)
+
+
+# --------------------------------------------------------------------------------------------
+# Many rollouts: a pool of slots that never waits for the slowest rollout
+# --------------------------------------------------------------------------------------------
+
+
+NEAREST = 2  # slots with at most this many movers near get a prediction over those alone
+
+
+def _only_near(obs: Observation, near, k: int) -> Observation:
+    """``obs`` with the movers cut down to the first ``k`` near ones (in their order; exact for
+    :func:`choose` when at most ``k`` are near: the others count for nothing there)."""
+    idx = jnp.nonzero(near, size=k, fill_value=0)[0]
+    valid = jnp.arange(k) < jnp.sum(near)
+    mv = MoverView(*(a[idx] for a in obs.movers))
+    return obs._replace(movers=mv._replace(live=mv.live & valid & near[idx]))
+
+
+def _grouped_rules(obs: Observation, busy, env: Env, group: int) -> Action:
+    """:func:`rules_policy` for a batch of slots, computing the prediction only where it is
+    needed: the slots that are ``busy`` and have a mover within the safety distance are
+    gathered, ``group`` at a time (those with at most ``NEAREST`` movers near with a
+    prediction over those alone), and the rest keep going (what the rules do then)."""
+    s = busy.shape[0]
+    dtype = obs.vehicle.s_nom.dtype
+    near = jax.vmap(lambda o: near_mask(o, env.params))(obs)  # (S, M)
+    count = jnp.where(busy, jnp.sum(near, -1), 0)
+    acts = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (s,) + a.shape), _keep(dtype))
+    m = obs.movers.pos.shape[1]
+    k = min(NEAREST, m)
+
+    def run(acts, need, cut):
+        n = jnp.sum(need)
+        order = jnp.argsort(~need, stable=True)  # the slots that need it first
+
+        def body(carry):
+            i, acts = carry
+            idx = jax.lax.dynamic_slice_in_dim(order, i * group, group)
+            sub = jax.tree_util.tree_map(lambda a: a[idx], obs)
+            if cut:
+                sub = jax.vmap(lambda o, nr: _only_near(o, nr, k))(sub, near[idx])
+            got = jax.vmap(lambda o: choose(o, env.corridor, env.params))(sub)
+            valid = i * group + jnp.arange(group) < n
+            return i + 1, jax.tree_util.tree_map(
+                lambda a, g: a.at[idx].set(jnp.where(valid.reshape((-1,) + (1,) * (g.ndim - 1)),
+                                                     g, a[idx])), acts, got)
+
+        return jax.lax.while_loop(lambda c: c[0] * group < n, body,
+                                  (jnp.asarray(0, jnp.int32), acts))[1]
+
+    if k < m:
+        acts = run(acts, (count > 0) & (count <= k), True)
+        return run(acts, count > k, False)
+    return run(acts, count > 0, False)
+
+
+@functools.partial(jax.jit, static_argnames=("dt", "params"))
+def _pool_reset(scene, path, keys, obs, st, fresh, *, dt, params):
+    env = _env(scene, path, dt, params)
+    o2, s2 = jax.vmap(lambda k: reset(k, scene, env))(keys)
+
+    def pick(new, old):
+        return jnp.where(fresh.reshape((-1,) + (1,) * (new.ndim - 1)), new, old)
+
+    return (jax.tree_util.tree_map(pick, o2, obs), jax.tree_util.tree_map(pick, s2, st))
+
+
+@functools.partial(jax.jit, static_argnames=("dt", "params", "rules", "chunk", "group"))
+def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, *, dt, params, rules, chunk, group):
+    env = _env(scene, path, dt, params)
+    busy0 = ids >= 0
+    rows = jnp.clip(t0[:, None] + jnp.arange(chunk), 0, step_keys.shape[1] - 1)
+    ks = step_keys[jnp.maximum(ids, 0)[:, None], rows]  # (S, chunk)
+
+    def tick(carry, k):
+        obs, st = carry
+        if rules and env.movers.pos.shape[0] > 0:
+            act = _grouped_rules(obs, busy0 & ~jnp.isfinite(st.arrived), env, group)
+        else:
+            act = jax.vmap(lambda o: blind_policy(o, env))(obs)
+        obs, st, frame = jax.vmap(lambda k, s, a: step(k, s, a, env))(k, st, act)
+        return (obs, st), frame
+
+    (obs, st), frames = jax.lax.scan(tick, (obs, st), ks.T)
+    return obs, st, jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), frames)
+
+
+@functools.partial(jax.jit, static_argnames=("dt", "params"))
+def _pool_summary(scene, path, final, frames, n_run, *, dt, params):
+    env = _env(scene, path, dt, params)
+    return jax.vmap(lambda f, fr, n: summarize(f, fr, n, env, scene.goal))(final, frames, n_run)
+
+
+def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = None,
+                   rules: bool = True, params: AvoidParams | None = None, slots: int = 128,
+                   chunk: int = 100, group: int = 16, progress: bool = False) -> Rollout:
+    """Many rollouts of :func:`simulate`, one per key, without waiting for the slowest.
+
+    The rollouts run in a pool of ``slots`` jitted in lock-step, ``chunk`` steps at a time;
+    after each chunk the rollouts that have arrived (or used up ``steps``) leave the pool and
+    waiting ones take their slots, so a long tail of slow rollouts costs only its own steps.
+    Within a step, the rules' prediction is computed only for the slots that have a mover
+    within the safety distance (``group`` at a time); the others keep going, as the rules do
+    then. The host loop runs the chunks; nothing here is traced by the caller.
+
+    Args:
+      scene, result, dt, steps, rules, params: as for :func:`simulate`.
+      keys: ``(N,)`` PRNG keys, one per rollout (``jax.random.split(key, N)``).
+      slots: rollouts simulated side by side (rounded up to a multiple of ``group``).
+      chunk: steps between refills of the pool.
+      group: slots whose prediction is computed together.
+      progress: show a progress bar over the rollouts (:func:`jaxabc.progress.bar`).
+
+    Returns:
+      A :class:`Rollout` with a leading axis ``N``: row ``b`` is what
+      ``simulate(scene, result, key=keys[b], ...)`` returns (same steps, same random walks;
+      floating-point results may differ in the last bits, the batch being computed in a
+      different order).
+
+    Examples:
+      >>> import jax, numpy as np, jaxabc
+      >>> mv = jaxabc.Movers.random_walk([[4.0, 2.5]], step=0.3)
+      >>> sc = jaxabc.Scene.from_grid(np.zeros((4, 8), bool), (1.0, 2.0), (7.0, 2.0), movers=mv)
+      >>> runs = jaxabc.simulate_batch(sc, np.array([[1.0, 2.0], [7.0, 2.0]]),
+      ...                              jax.random.split(jax.random.key(0), 3), slots=2)
+      >>> runs.usv.shape, bool(runs.collided.any())
+      ((3, 320, 2), False)
+    """
+    from jaxabc import progress as _progress
+
+    params = AvoidParams() if params is None else params
+    path = _check(scene, result, dt, steps, params)
+    steps = default_steps(scene, dt) if steps is None else int(steps)
+    keys = jnp.asarray(keys)
+    if not jnp.issubdtype(keys.dtype, jax.dtypes.prng_key) or keys.ndim != 1:
+        raise ValueError(f"keys: expected a 1-d array of PRNG keys (jax.random.split(key, n)),"
+                         f" got dtype {keys.dtype} and shape {keys.shape}")
+    for name, v in (("slots", slots), ("chunk", chunk), ("group", group)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
+    n = keys.shape[0]
+    group = int(min(group, slots, max(n, 1)))
+    s = -(-int(min(slots, max(n, 1))) // group) * group
+    chunk = int(min(chunk, steps))
+    split = jax.vmap(lambda k: jax.random.split(k, steps))(keys)  # (N, steps)
+    # Step i's movers move with split[i]: reset makes step 0's move, step i makes step i + 1's.
+    step_keys = jnp.concatenate([split[:, 1:], jnp.repeat(split[:, -1:], chunk + 1, 1)], 1)
+    m = scene.movers.pos.shape[0]
+    dtype = np.float32
+    usv = np.zeros((n, steps, 2), dtype)
+    mov = np.zeros((n, steps, m, 2), dtype)
+    rule = np.zeros((n, steps), np.int32)
+    speed = np.zeros((n, steps), dtype)
+    n_run = np.zeros(n, np.int32)
+    ids = np.full(s, -1, np.int64)
+    t0 = np.zeros(s, np.int64)
+    pending = 0
+    first = split[:, 0]
+    kw = dict(dt=float(dt), params=params)
+    o0, s0 = jax.vmap(lambda k: reset(k, scene, _env(scene, path, dt, params)))(
+        jnp.repeat(first[:1], s))
+    obs, st = o0, s0
+    finals = {name: np.zeros((n,) + a.shape[1:], a.dtype)
+              for name, a in zip(EnvState._fields, st, strict=True)}
+    with _progress.bar(n, enabled=progress, desc="rollouts", unit="rollout") as bar:
+        while True:
+            free = np.nonzero(ids < 0)[0][: n - pending]
+            if free.size:
+                new = np.arange(pending, pending + free.size)
+                fresh = np.zeros(s, bool)
+                fresh[free] = True
+                ids[free], t0[free] = new, 0
+                pending += free.size
+                kk = first[np.maximum(ids, 0)]
+                obs, st = _pool_reset(scene, path, kk, obs, st, jnp.asarray(fresh), **kw)
+            busy = ids >= 0
+            if not busy.any():
+                break
+            obs, st, fr = _pool_chunk(scene, path, step_keys, jnp.asarray(ids),
+                                      jnp.asarray(t0), obs, st, rules=bool(rules),
+                                      chunk=chunk, group=group, **kw)
+            fr = jax.tree_util.tree_map(np.asarray, fr)
+            b = np.nonzero(busy)[0]
+            r = t0[b, None] + np.arange(chunk)
+            ok = r < steps
+            bi, ci = np.nonzero(ok)
+            dst, row = ids[b][bi], r[bi, ci]
+            usv[dst, row] = fr.usv[b[bi], ci]
+            mov[dst, row] = fr.movers[b[bi], ci]
+            rule[dst, row] = fr.rule[b[bi], ci]
+            speed[dst, row] = fr.speed[b[bi], ci]
+            t0[b] += chunk
+            arrived = np.isfinite(np.asarray(st.arrived))
+            done = b[arrived[b] | (t0[b] >= steps)]
+            if done.size:
+                for name, a in zip(EnvState._fields, st, strict=True):
+                    finals[name][ids[done]] = np.asarray(a)[done]
+                n_run[ids[done]] = np.minimum(t0[done], steps)
+                ids[done] = -1
+                bar.update(int(done.size))
+    final = EnvState(*(finals[name] for name in EnvState._fields))
+    return _pool_summary(scene, path, final, Frame(usv, mov, rule, speed), n_run, **kw)

@@ -228,3 +228,121 @@ def paper_movers(i: int, *, key=None, radius: float = 0.3, step: float = 0.3,
                             key=key)
     return Scene.from_grid(g, start, goal, margin=margin, current=current,
                            usv_speed=usv_speed, movers=mv)
+
+
+# Seeds of jaxabc.scenes.random_movers: tune on the first set only, measure on the second.
+TUNING_SEEDS = tuple(range(0, 20))
+HELD_OUT_SEEDS = tuple(range(10_000, 10_100))
+
+
+def _blocks(rng, h, w, density):
+    """A map of random 1-3 x 1-3 rectangular blocks covering about ``density`` of the cells."""
+    g = np.zeros((h, w), bool)
+    while g.mean() < density:
+        bh, bw = rng.integers(1, 4, 2)
+        r, c = rng.integers(0, h - bh + 1), rng.integers(0, w - bw + 1)
+        g[r:r + bh, c:c + bw] = True
+    return g
+
+
+def random_movers(key, shape=(20, 20), density: float = 0.18, *, movers=(3, 6),
+                  radius=(0.3, 0.5), speed=(0.2, 0.4), walkers: float = 0.7,
+                  on_route: float = 0.5, turn_time: float = 2.0,
+                  margin: float = DEFAULT_MARGIN, max_tries: int = 200) -> Scene:
+    """A random map with movers placed where they matter, for testing avoidance.
+
+    The map has rectangular blocks (like the built-in environments) covering about
+    ``density`` of it, the start in the top-left and the goal in the bottom-right cell, and is
+    redrawn until the goal can be reached. Movers are placed along a shortest grid route from
+    start to goal (the water a plan uses): a fraction ``on_route`` of them on the route
+    itself, the others within 2.5 cells of it, never within 3 cells of the start or the goal,
+    in free water with room to move, and at least ``2 (r_1 + r_2) + 0.5`` apart. A fraction
+    ``walkers`` are random walkers (:meth:`jaxabc.Movers.random_walk`), the others move at
+    constant velocity in a random direction. The movers are padded to ``movers[1]`` slots, so
+    that every scene of one call signature batches and compiles alike.
+
+    Args:
+      key: a JAX PRNG key; the scene is a deterministic function of it.
+      shape: ``(H, W)``.
+      density: fraction of blocked cells, in ``[0, 0.5]``.
+      movers: ``(low, high)`` number of movers, inclusive.
+      radius, speed: ``(low, high)`` ranges, drawn uniformly per mover.
+      walkers: probability that a mover is a random walker.
+      on_route: probability that a mover starts on the route.
+      turn_time: random walkers' mean time between turns.
+
+    Raises:
+      ValueError: bad arguments; RuntimeError if no map fitting the movers was found.
+
+    Examples:
+      >>> import jax, jaxabc
+      >>> sc = jaxabc.scenes.random_movers(jax.random.key(0))
+      >>> 3 <= sc.movers.count <= 6
+      True
+    """
+    from jaxabc.movers import Movers
+
+    h, w = (int(s) for s in shape)
+    if h < 8 or w < 8:
+        raise ValueError(f"shape: need at least 8 x 8, got {shape!r}")
+    if not 0 <= density <= 0.5:
+        raise ValueError(f"density: must be in [0, 0.5], got {density!r}")
+    lo, hi = movers
+    if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer))
+            and 1 <= lo <= hi):
+        raise ValueError(f"movers: expected integers 1 <= low <= high, got {movers!r}")
+    for name, (a, b) in (("radius", radius), ("speed", speed)):
+        if not 0 < a <= b:
+            raise ValueError(f"{name}: expected 0 < low <= high, got {(a, b)!r}")
+    for name, p in (("walkers", walkers), ("on_route", on_route)):
+        if not 0 <= p <= 1:
+            raise ValueError(f"{name}: must be in [0, 1], got {p!r}")
+    seed = np.asarray(jax.random.key_data(key)).ravel()
+    rng = np.random.default_rng([int(x) for x in seed])
+    start, goal = np.array([0.5, h - 0.5]), np.array([w - 0.5, 0.5])
+    route_fn = jax.jit(gridsearch.grid_route, static_argnums=3)
+    for _ in range(max_tries):
+        g = _blocks(rng, h, w, density)
+        g[:2, :2] = False
+        g[-2:, -2:] = False
+        pts, _, ok = route_fn(g, start.astype(np.float32), goal.astype(np.float32), 2 * (h + w))
+        if not bool(ok):
+            continue
+        route = np.unique(np.asarray(pts), axis=0)
+        rows, cols = np.nonzero(~g)
+        gp = np.pad(g, 1, constant_values=True)
+        open4 = ~(gp[rows, cols + 1] | gp[rows + 2, cols + 1] | gp[rows + 1, cols]
+                  | gp[rows + 1, cols + 2])
+        centres = np.stack([cols + 0.5, h - rows - 0.5], -1)
+        d_route = np.min(np.linalg.norm(centres[:, None] - route[None], axis=-1), 1)
+        far = ((np.linalg.norm(centres - start, axis=1) > 3)
+               & (np.linalg.norm(centres - goal, axis=1) > 3))
+        on = np.nonzero(far & (d_route < 0.5))[0]
+        near = np.nonzero(far & open4 & (d_route >= 0.5) & (d_route <= 2.5))[0]
+        n = int(rng.integers(lo, hi + 1))
+        rad = rng.uniform(radius[0], radius[1], n)
+        chosen = []
+        for j in range(n):
+            pool = on if (rng.random() < on_route or near.size == 0) else near
+            for c in rng.permutation(pool):
+                q = centres[c]
+                if all(np.linalg.norm(q - p) >= 2 * (rad[j] + r) + 0.5
+                       for p, r in zip(chosen, rad[:len(chosen)], strict=False)):
+                    chosen.append(q)
+                    break
+            else:
+                break
+        if len(chosen) < n:
+            continue
+        pos = np.array(chosen, np.float32)
+        sp = rng.uniform(speed[0], speed[1], n).astype(np.float32)
+        walk = rng.random(n) < walkers
+        ang = rng.uniform(0, 2 * np.pi, n)
+        vel = (np.stack([np.cos(ang), np.sin(ang)], -1) * sp[:, None]).astype(np.float32)
+        wk = jax.random.fold_in(key, 1)
+        mw = Movers.random_walk(pos, radius=rad, step=sp, turn_time=turn_time, key=wk)
+        mc = Movers.constant_velocity(pos, vel, radius=rad)
+        mv = Movers(*(np.where(walk.reshape((-1,) + (1,) * (np.ndim(a) - 1)), a, b)
+                      for a, b in zip(mw, mc, strict=True)))
+        return Scene.from_grid(g, start, goal, margin=margin, movers=mv.pad(int(hi)))
+    raise RuntimeError(f"no {shape} map with {movers} movers in {max_tries} tries")

@@ -1,0 +1,206 @@
+"""Moving obstacles: the speed of many rollouts, and success on generated scenes.
+
+    python benchmarks/movers.py [--speed-rollouts 1000] [--envs 1,3] [--suite held-out]
+                                [--scenes 50] [--rollouts 200] [--tiny]
+
+* **speed**: ``--speed-rollouts`` rollouts of ``jaxabc.simulate`` on the built-in mover scenes
+  ``jaxabc.scenes.paper_movers(i)`` (plan: ``jaxabc.solve``), once as the single vmapped call
+  of the code at revision ``--baseline`` (what ``simulate`` was before it was split into parts
+  and ``simulate_batch`` existed) and once with ``jaxabc.simulate_batch``, in the same process,
+  one after the other. Times are one run after compilation (compile time separately).
+* **suite**: ``--scenes`` scenes of ``jaxabc.scenes.random_movers`` (3-6 movers of radius
+  0.3-0.5, some starting on the planned route) drawn from the tuning or the held-out seed set
+  (``jaxabc.scenes.TUNING_SEEDS`` / ``HELD_OUT_SEEDS``), each planned with ``jaxabc.solve`` and
+  executed ``--rollouts`` times with ``simulate_batch``: the worst scene, the 5th percentile
+  and the mean success. ``reached`` and ``collided`` are checked against an independent
+  distance-to-goal and separation computation on the returned trajectories.
+
+``--tiny`` runs a minute-sized version (a check that the script works, not for quoting).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import jaxabc
+from jaxabc import avoidance
+
+try:
+    from _util import machine, table
+except ImportError:  # run as a module
+    from benchmarks._util import machine, table
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _baseline(rev: str):
+    """``jaxabc/avoidance.py`` as of git revision ``rev``, imported as a separate module."""
+    src = subprocess.run(["git", "show", f"{rev}:jaxabc/avoidance.py"], cwd=ROOT,
+                         capture_output=True, text=True, check=True).stdout
+    f = Path(tempfile.mkdtemp()) / "avoidance_baseline.py"
+    f.write_text(src)
+    spec = importlib.util.spec_from_file_location("avoidance_baseline", f)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def independent_check(scene, runs, dt):
+    """Fractions of rollouts whose ``reached`` / ``collided`` agree with a NumPy recomputation:
+    at the goal (within GOAL_TOLERANCE) at the last step; separation below a radius at a step
+    up to arrival."""
+    usv = np.asarray(runs.usv, np.float64)
+    mov = np.asarray(runs.movers, np.float64)
+    goal = np.asarray(scene.goal, np.float64)
+    reached = np.linalg.norm(usv[:, -1] - goal, axis=-1) <= avoidance.GOAL_TOLERANCE
+    reached &= np.isfinite(np.asarray(runs.arrival_time))
+    t = dt * (np.arange(usv.shape[1]) + 1)
+    underway = t[None] <= np.asarray(runs.arrival_time, np.float64)[:, None] + 0.5 * dt
+    mask = np.asarray(scene.movers.mask, bool)
+    rad = np.asarray(scene.movers.radius, np.float64)
+    if mask.any():
+        sep = np.linalg.norm(usv[:, :, None] - mov, axis=-1) - rad
+        sep = np.where(underway[..., None] & mask, sep, np.inf).min(axis=(1, 2))
+    else:
+        sep = np.full(usv.shape[0], np.inf)
+    return (float(np.mean(reached == np.asarray(runs.reached))),
+            float(np.mean((sep < 0) == np.asarray(runs.collided))))
+
+
+def speed(args, emit):
+    old = _baseline(args.baseline)
+    keys = jax.random.split(jax.random.key(2024), args.speed_rollouts)
+    rows = []
+    for i in args.envs:
+        scene = jaxabc.scenes.paper_movers(i)
+        plan = jaxabc.solve(scene, key=jax.random.key(0))
+        path = np.asarray(plan.path)
+        f_old = jax.jit(jax.vmap(lambda k, s=scene, p=path: old.simulate(s, p, key=k)))
+        t0 = time.perf_counter()
+        jax.block_until_ready(f_old(keys))
+        c_old = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        r_old = jax.block_until_ready(f_old(keys))
+        s_old = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        jaxabc.simulate_batch(scene, path, keys)
+        c_new = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        r_new = jaxabc.simulate_batch(scene, path, keys)
+        s_new = time.perf_counter() - t0
+        same = np.mean((np.asarray(r_old.reached) == np.asarray(r_new.reached))
+                       & (np.asarray(r_old.collided) == np.asarray(r_new.collided)))
+        du = float(np.max(np.abs(np.asarray(r_old.usv) - np.asarray(r_new.usv))))
+        ok_r, ok_c = independent_check(scene, r_new, 0.1)
+        at = np.asarray(r_new.arrival_time)
+        at = at[np.isfinite(at)]
+        rows.append([f"env. {i}", scene.movers.count, f"{np.median(at):.1f} / {at.max():.1f}",
+                     f"{s_old:.1f} s", f"{s_new:.2f} s", f"{s_old / s_new:.1f}x",
+                     f"{c_old:.0f} s / {c_new - s_new:.0f} s", f"{100 * same:.1f} %",
+                     f"{du:.1e}", f"{100 * ok_r:.0f} % / {100 * ok_c:.0f} %"])
+    emit(f"### Speed: {args.speed_rollouts} rollouts of jaxabc.scenes.paper_movers(i)\n")
+    emit(table(["scene", "movers", "arrival median / max", f"before ({args.baseline}), "
+                "vmapped simulate", "simulate_batch", "speed-up", "compile before / after",
+                "same reached & collided", "max |usv| difference",
+                "reached / collided agree with NumPy"], rows))
+    emit("")
+    emit("Both measured in one process, one after the other, on a machine shared with other "
+         "jobs (so quote the ratio, not the seconds). 'before' is the vmapped simulate of "
+         f"revision {args.baseline} (one batch that runs until its slowest rollout has arrived,"
+         " every step computing the rules' prediction for every rollout); simulate_batch "
+         "keeps 128 rollouts in flight, refills the slots of arrived rollouts every 100 steps"
+         " and computes the prediction only for rollouts with a mover within the safety "
+         "distance. Compile 'after' = first call minus second. The two give the same "
+         "trajectories up to float32 rounding (last column but two).")
+    emit("")
+
+
+def suite(args, emit):
+    seeds = (jaxabc.scenes.HELD_OUT_SEEDS if args.suite == "held-out"
+             else jaxabc.scenes.TUNING_SEEDS)[: args.scenes]
+    keys = jax.random.split(jax.random.key(77), args.rollouts)
+    rows, succ, coll = [], [], []
+    agree_r, agree_c = [], []
+    t_all = time.perf_counter()
+    for seed in seeds:
+        scene = jaxabc.scenes.random_movers(jax.random.key(seed), args.shape)
+        plan = jaxabc.solve(scene, key=jax.random.key(0))
+        runs = jaxabc.simulate_batch(scene, plan.path, keys)
+        ok_r, ok_c = independent_check(scene, runs, 0.1)
+        agree_r.append(ok_r)
+        agree_c.append(ok_c)
+        reached = np.asarray(runs.reached)
+        collided = np.asarray(runs.collided)
+        s = float(np.mean(reached & ~collided))
+        succ.append(s)
+        coll.append(float(np.mean(collided)))
+        rows.append((seed, scene.movers.count, int(np.sum(np.asarray(scene.movers.walk)
+                                                          & np.asarray(scene.movers.mask))),
+                     bool(plan.feasible), s, float(np.mean(collided)),
+                     float(np.mean(~reached & ~collided))))
+    wall = time.perf_counter() - t_all
+    succ = np.array(succ)
+    emit(f"### Success on generated scenes: {args.suite} seeds, {len(seeds)} scenes x "
+         f"{args.rollouts} rollouts\n")
+    emit(table(["scenes", "worst scene", "5th percentile", "mean", "scenes >= 99.5 %",
+                "collisions (mean / worst)", "reached agrees", "collided agrees"],
+               [[len(seeds), f"{100 * succ.min():.1f} %", f"{100 * np.percentile(succ, 5):.1f} %",
+                 f"{100 * succ.mean():.2f} %", f"{int(np.sum(succ >= 0.995))}",
+                 f"{100 * np.mean(coll):.2f} % / {100 * np.max(coll):.1f} %",
+                 f"{100 * np.min(agree_r):.0f} %", f"{100 * np.min(agree_c):.0f} %"]]))
+    emit("")
+    worst = sorted(rows, key=lambda r: r[4])[:8]
+    emit(table(["seed", "movers", "random walkers", "plan feasible", "success", "collided",
+                "not reached, no collision"],
+               [[r[0], r[1], r[2], r[3], f"{100 * r[4]:.1f} %", f"{100 * r[5]:.1f} %",
+                 f"{100 * r[6]:.1f} %"] for r in worst]))
+    emit("")
+    which = ("HELD_OUT_SEEDS, never used for tuning" if args.suite == "held-out"
+             else "TUNING_SEEDS")
+    emit(f"The {len(worst)} worst scenes above. success = reached the goal and never closer "
+         "than a mover's radius. Scenes: jaxabc.scenes.random_movers(jax.random.key(seed), "
+         f"{tuple(args.shape)}); seeds: {which}, the first {len(seeds)} ({seeds[0]}.."
+         f"{seeds[-1]}). Plans: jaxabc.solve, default Config. Wall time of the suite: "
+         f"{wall:.0f} s (shared machine).")
+    emit("")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--speed-rollouts", type=int, default=1000)
+    ap.add_argument("--envs", default="1,3", help="built-in mover scenes for the speed table")
+    ap.add_argument("--baseline", default="44fd291", help="git revision for 'before'")
+    ap.add_argument("--suite", choices=("held-out", "tuning"), default="held-out")
+    ap.add_argument("--scenes", type=int, default=50)
+    ap.add_argument("--rollouts", type=int, default=200)
+    ap.add_argument("--only", choices=("speed", "suite"), default=None)
+    ap.add_argument("--tiny", action="store_true", help="minute-sized run (not for quoting)")
+    args = ap.parse_args()
+    args.envs = [int(x) for x in args.envs.split(",")]
+    args.shape = (20, 20)
+    if args.tiny:
+        args.speed_rollouts, args.envs, args.scenes, args.rollouts = 16, [3], 2, 8
+    if min(args.speed_rollouts, args.scenes, args.rollouts) < 1:
+        ap.error("--speed-rollouts, --scenes and --rollouts must be >= 1")
+
+    def emit(s=""):
+        print(s, flush=True)
+
+    emit(f"Machine: {machine()} (shared with other jobs).\n")
+    if args.only in (None, "speed"):
+        speed(args, emit)
+    if args.only in (None, "suite"):
+        suite(args, emit)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
