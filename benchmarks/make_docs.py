@@ -43,6 +43,10 @@ def sections(quick: bool, peers_python: str | None):
          peers),
         ("movingai", "MovingAI benchmark maps", "movingai.py",
          ["--n", "10", "--n-arena", "10"] if q else []),
+        ("movers_speed", "Moving obstacles: 1000 rollouts, before and after", "movers.py",
+         ["--only", "speed"] + (["--speed-rollouts", "50"] if q else ["--envs", "3"])),
+        ("movers_suite", "Moving obstacles: generated scenes, held-out seeds", "movers.py",
+         ["--only", "suite"] + (["--scenes", "3", "--rollouts", "20"] if q else [])),
         ("scaling", "Scaling with batch, grid, colony and iterations", "scaling.py",
          (["--max-batch", "16", "--grids", "20,32", "--colonies", "8,16",
            "--iterations", "50,100", "--repeats", "1"] if q else [])

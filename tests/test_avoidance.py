@@ -494,3 +494,43 @@ def test_traced_path_short_of_the_goal_is_not_reached():
     assert math.isfinite(float(r.arrival_time))  # it did get to the end of its path
     assert np.linalg.norm(r.usv[-1] - [10.0, 14.0]) > 1.9
     assert not bool(r.reached)
+
+
+# --------------------------------------------------------------------------------------------
+# simulate_batch(): a pool of rollouts, against simulate() one by one
+# --------------------------------------------------------------------------------------------
+
+
+def test_simulate_batch_matches_simulate_and_independent_checks():
+    g = np.zeros((6, 10), bool)
+    g[2, 4:6] = True
+    mv = Movers.random_walk([[5.0, 1.5]], step=0.4, turn_time=1.0, radius=0.3,
+                            key=jax.random.key(1)).concat(
+        Movers.constant_velocity([[8.0, 4.5]], [[-0.4, 0.0]], radius=0.4))
+    scene = jaxabc.Scene.from_grid(g, (0.5, 4.5), (9.5, 0.5), movers=mv)
+    path = np.array([[0.5, 4.5], [3.5, 2.5], [7.0, 2.5], [9.5, 0.5]], np.float32)
+    keys = jax.random.split(jax.random.key(4), 5)
+    # Fewer slots than rollouts: finished rollouts hand their slot to waiting ones.
+    runs = _np(avoidance.simulate_batch(scene, path, keys, steps=150, slots=2, chunk=20,
+                                        group=2))
+    one = jax.jit(lambda k: avoidance.simulate(scene, path, key=k, steps=150))
+    assert runs.usv.shape == (5, 150, 2) and runs.movers.shape == (5, 150, 2, 2)
+    for b in range(5):
+        want = _np(one(keys[b]))
+        got = jax.tree_util.tree_map(lambda a, b=b: a[b], runs)
+        np.testing.assert_array_equal(got.rule, want.rule)
+        np.testing.assert_allclose(got.usv, want.usv, atol=1e-4)
+        np.testing.assert_allclose(got.movers, want.movers, atol=1e-4)
+        assert bool(got.reached) == bool(want.reached)
+        assert bool(got.collided) == bool(want.collided)
+        # Independent checks on the returned trajectories.
+        sep = separation(got, mv)
+        assert float(got.min_separation) == pytest.approx(sep, abs=1e-5)
+        assert bool(got.collided) == (sep < 0)
+        at_goal = np.linalg.norm(got.usv[-1].astype(np.float64) - [9.5, 0.5])
+        assert bool(got.reached) == (at_goal <= avoidance.GOAL_TOLERANCE)
+    assert runs.reached.any()
+    with pytest.raises(ValueError, match="^keys"):
+        avoidance.simulate_batch(scene, path, jax.random.key(0))
+    with pytest.raises(ValueError, match="^slots"):
+        avoidance.simulate_batch(scene, path, keys, slots=0)

@@ -364,3 +364,36 @@ def test_paper_movers(i, count):
     assert line.max() < 3.0  # near the start-goal diagonal
     assert np.linalg.norm(mv.pos - s, axis=1).min() > 4
     assert np.linalg.norm(mv.pos - t, axis=1).min() > 4
+
+
+def test_random_movers_places_movers_where_they_matter():
+    from jaxabc import gridsearch
+
+    on_route = 0
+    for seed in range(3):
+        a = jaxabc.scenes.random_movers(jax.random.key(seed))
+        b = jaxabc.scenes.random_movers(jax.random.key(seed))
+        np.testing.assert_array_equal(np.asarray(a.grid), np.asarray(b.grid))
+        np.testing.assert_array_equal(np.asarray(a.movers.pos), np.asarray(b.movers.pos))
+        mv = a.movers
+        live = np.asarray(mv.mask)
+        assert 3 <= live.sum() <= 6 and live.shape == (6,)
+        pos = np.asarray(mv.pos)[live]
+        rad = np.asarray(mv.radius)[live]
+        assert np.all((rad >= 0.3) & (rad <= 0.5))
+        for p in (np.asarray(a.start), np.asarray(a.goal)):
+            assert np.linalg.norm(pos - p, axis=1).min() > 3.0
+        # Free water around each mover (brute force against the blocked cells).
+        g = np.asarray(a.grid)
+        assert np.all(ref.point_clearance(g, pos) >= rad - 1e-6)
+        pts, _, ok = gridsearch.grid_route(g, a.start, a.goal, 80)
+        assert bool(ok)
+        d = np.linalg.norm(pos[:, None] - np.asarray(pts)[None], axis=-1).min(1)
+        assert d.max() <= 2.5 + 1e-6  # every mover near the route
+        on_route += int(np.sum(d < 0.5))
+    assert on_route > 0
+    assert set(jaxabc.scenes.TUNING_SEEDS).isdisjoint(jaxabc.scenes.HELD_OUT_SEEDS)
+    with pytest.raises(ValueError, match="^movers"):
+        jaxabc.scenes.random_movers(jax.random.key(0), movers=(4, 2))
+    with pytest.raises(ValueError, match="^radius"):
+        jaxabc.scenes.random_movers(jax.random.key(0), radius=(0.0, 0.3))
