@@ -17,7 +17,7 @@ from jaxabc.avoidance import AvoidParams, Rollout, simulate
 from jaxabc.cost import CostParams, path_cost, path_length
 from jaxabc.currents import travel_time
 from jaxabc.movers import Movers
-from jaxabc.planner import Config, Result, solve, solve_batch
+from jaxabc.planner import Config, Params, Result, solve, solve_batch
 from jaxabc.scene import (
     Scene,
     pad_grid,
@@ -34,6 +34,7 @@ __all__ = [
     "Config",
     "CostParams",
     "Movers",
+    "Params",
     "Result",
     "Rollout",
     "Scene",

@@ -66,11 +66,12 @@ def as_objective(f) -> Objective:
 
 
 class Moves(NamedTuple):
-    """How a bee perturbs a source (static settings).
+    """How a bee perturbs a source.
 
     ``group`` consecutive coordinates move together (1 = the paper's single dimension; 2 =
     one 2-D waypoint), each with its own ``phi``. ``guide > 0`` adds the best-guided term of
-    GABC (Zhu & Kwong 2010), ``psi (best_j - x_ij)`` with ``psi ~ U(0, guide)``.
+    GABC (Zhu & Kwong 2010), ``psi (best_j - x_ij)`` with ``psi ~ U(0, guide)``; ``guide``
+    may be a (traced) array, which turns the term on with that step size.
     """
 
     group: int = 1
@@ -149,8 +150,14 @@ def init(key, objective, lower, upper, num_sources: int, *, x0=None) -> ColonySt
     return _track_best(state)
 
 
+def _guided(moves: Moves) -> bool:
+    """Whether the best-guided term is on: a number > 0, or an array (a traced step size)."""
+    g = moves.guide
+    return not isinstance(g, (int, float)) or g > 0
+
+
 def _rows(moves: Moves) -> int:
-    return 2 + 2 * moves.group if moves.guide > 0 else 2 + moves.group
+    return 2 + 2 * moves.group if _guided(moves) else 2 + moves.group
 
 
 def _neighbour(u, sources, base, lower, upper, best=None, moves: Moves | None = None):
@@ -179,7 +186,7 @@ def _neighbour(u, sources, base, lower, upper, best=None, moves: Moves | None = 
         xkj = jnp.take_along_axis(xk, dims[:, None], 1)[:, 0]
         phi = (2.0 * u[2 + q] - 1.0).astype(sources.dtype)
         vij = xij + phi * (xij - xkj)
-        if moves.guide > 0 and best is not None:
+        if _guided(moves) and best is not None:
             psi = (moves.guide * u[2 + g + q]).astype(sources.dtype)
             vij = vij + psi * (best[dims] - xij)
         vij = jnp.clip(vij, lower[dims], upper[dims])

@@ -28,7 +28,14 @@ OBJECTIVES = ("length", "time", "energy")
 
 
 class CostParams(NamedTuple):
-    """Numbers of the path cost (static; part of :class:`jaxabc.Config`)."""
+    """Settings and numbers of the path cost.
+
+    ``samples``, ``objective``, ``currents`` and ``movers`` shape the computation (Python
+    values). The other fields are numbers and may be (traced) arrays: the planner builds its
+    ``CostParams`` inside jit from :class:`jaxabc.Params`, so they can change without
+    recompiling. These defaults are the planner's too (``Config`` and ``Params`` take them
+    from here).
+    """
 
     weight: float = 100.0  # penalty per cell of path length and cell of violation depth
     buffer: float = 0.05  # extra clearance beyond the margin that the penalty asks for

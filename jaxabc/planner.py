@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -27,9 +27,80 @@ VARIANTS = ("abc", "iabc")
 INITS = ("grid", "uniform", "line")
 
 
+_COST = CostParams()
+
+
+class Params(NamedTuple):
+    """The planner's numbers: a pytree whose leaves are traced, so changing them never
+    recompiles and a batch of them can be ``vmap``-ped (see :meth:`sweep`).
+
+    :class:`Config` holds the same numbers under the same names (it is the convenient front
+    door); ``Config.params`` gives them as arrays. Each default below is the only one: the
+    matching ``Config`` fields and :class:`jaxabc.cost.CostParams` take theirs from here or
+    from ``CostParams``.
+
+    Under ``variant="abc"`` the iabc-only leaves (``guide``, ``screen_usv``, ``screen_line``,
+    ``mover_weight``, ``mover_clearance``, ``mover_horizon``) are unused.
+
+    Examples:
+      >>> import jax.numpy as jnp, jaxabc
+      >>> p = jaxabc.Config(iterations=10).params
+      >>> float(p.penalty_weight), int(p.limit)
+      (100.0, 384)
+      >>> p.sweep(penalty_weight=jnp.array([50.0, 100.0, 200.0])).init_noise.shape
+      (3,)
+    """
+
+    penalty_weight: Any = _COST.weight  # obstacle penalty per cell of length and violation
+    penalty_buffer: Any = _COST.buffer  # extra clearance the penalty asks for beyond margin
+    init_noise: Any = 0.5  # largest scatter (cells) around the initial route; iabc scouts
+    max_crab: Any = _COST.max_crab  # crab-angle limit, radians
+    guide: Any = 1.5  # iabc: best-guided step size (GABC's C)
+    screen_usv: Any = 5.0  # iabc: Eq. (9) screening distance to the vehicle, cells
+    screen_line: Any = 3.0  # iabc: Eq. (10) screening distance to the start-goal line
+    mover_weight: Any = _COST.mover_weight  # iabc: moving-obstacle penalty weight
+    mover_clearance: Any = _COST.mover_clearance  # iabc: extra distance around a mover
+    mover_horizon: Any = _COST.mover_horizon  # iabc: random-walker inflation horizon
+    smooth_spread: Any = 0.5  # initial corner spread of the smoother, [0, 0.5]
+    limit: Any = None  # trials before abandonment (int); None: Config.abandon_limit
+
+    def sweep(self, **values) -> Params:
+        """A batch of parameter sets: the given leaves are ``(N,)`` arrays, every other leaf
+        is broadcast to ``(N,)``, so ``jax.vmap`` maps over all of them."""
+        unknown = set(values) - set(self._fields)
+        if unknown:
+            raise ValueError(f"Params.sweep: unknown field(s) {sorted(unknown)}; expected "
+                             f"some of {self._fields}")
+        sizes = {name: np.shape(v) for name, v in values.items()}
+        lens = {s[0] if len(s) == 1 else None for s in sizes.values()}
+        if not values or None in lens or len(lens) != 1:
+            raise ValueError(f"Params.sweep: expected 1-D arrays of one length, got shapes "
+                             f"{sizes}")
+        (n,) = lens
+        if self.limit is None:
+            raise ValueError("Params.sweep: limit is None; take the params from "
+                             "Config.params, which resolves it")
+        leaves = self._replace(**values)._asdict()
+        return Params(**{name: jnp.broadcast_to(jnp.asarray(v), (n,))
+                         for name, v in leaves.items()})
+
+
+NUMBERS = Params._fields  # Config fields that travel as traced numbers
+_P = Params()
+# iabc-only numbers: rejected under variant="abc" unless left at their defaults.
+_IABC_ONLY = ("guide", "screen_usv", "screen_line", "mover_weight", "mover_clearance",
+              "mover_horizon")
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """Planner settings: a frozen, hashable dataclass (a static argument of the jitted solve).
+    """Planner settings: a frozen, hashable dataclass, the front door to :func:`solve`.
+
+    The fields in :data:`NUMBERS` (``Params._fields``) are numbers: :func:`solve` passes them
+    as a traced :class:`Params` pytree (``Config.params``), so changing one does not
+    recompile. The other fields shape the computation (sizes, modes, variant, objective) and
+    are static: ``Config.structure`` is the config with the numbers reset, the part that jit
+    sees.
 
     Attributes:
       num_sources: colony size ``S`` (= employed bees = onlooker bees).
@@ -47,7 +118,8 @@ class Config:
         (:mod:`jaxabc.cost`).
       init: ``"grid"`` (default: sources scattered around a shortest 8-connected grid route),
         ``"uniform"`` (the paper's Eq. 2) or ``"line"`` (around the straight start-goal line).
-      init_noise: standard deviation (cells) of the largest scatter around the initial route.
+      init_noise: standard deviation (cells) of the largest scatter around the initial route
+        (unused by ``init="uniform"`` under ``variant="abc"``).
       variant: ``"abc"``, the paper's traditional colony, or ``"iabc"``, the improved colony
         (see ``docs/algorithm.md``: current correction, screened moving-obstacle penalty,
         best-guided waypoint moves, scouts around the best source).
@@ -59,6 +131,9 @@ class Config:
       screen_usv, screen_line: iabc's screening thresholds ``d*_obs-USV`` and ``d*_obs-st``
         (Eq. 8-10), cells.
       mover_weight, mover_clearance, mover_horizon: iabc's moving-obstacle penalty.
+
+    ``guide``, ``screen_*`` and ``mover_*`` belong to iabc: under ``variant="abc"`` a value
+    other than the default is rejected.
     """
 
     num_sources: int = 32
@@ -68,22 +143,22 @@ class Config:
     smooth: str = "bspline"
     bspline_order: int = 4
     smooth_samples: int = 8
-    smooth_spread: float = 0.5
+    smooth_spread: float = _P.smooth_spread
     smooth_rounds: int = 4
-    penalty_weight: float = 100.0
-    penalty_buffer: float = 0.05
-    penalty_samples: int = 16
+    penalty_weight: float = _P.penalty_weight
+    penalty_buffer: float = _P.penalty_buffer
+    penalty_samples: int = _COST.samples
     init: str = "grid"
-    init_noise: float = 0.5
+    init_noise: float = _P.init_noise
     variant: str = "abc"
     objective: str = "length"
-    max_crab: float = math.pi / 3
-    guide: float = 1.5
-    screen_usv: float = 5.0
-    screen_line: float = 3.0
-    mover_weight: float = 50.0
-    mover_clearance: float = 0.7
-    mover_horizon: float = 1.0
+    max_crab: float = _P.max_crab
+    guide: float = _P.guide
+    screen_usv: float = _P.screen_usv
+    screen_line: float = _P.screen_line
+    mover_weight: float = _P.mover_weight
+    mover_clearance: float = _P.mover_clearance
+    mover_horizon: float = _P.mover_horizon
 
     def __post_init__(self):
         def pos_int(name, lo=1):
@@ -119,23 +194,35 @@ class Config:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"Config.{name}: expected a finite number >= 0, got {v!r}")
+        if not self.improved:
+            for name in _IABC_ONLY:
+                if getattr(self, name) != getattr(_P, name):
+                    raise ValueError(f"Config.{name}: applies to variant='iabc' only (unused "
+                                     f"by variant={self.variant!r}); leave it at the default "
+                                     f"{getattr(_P, name)!r}")
 
     @property
     def improved(self) -> bool:
         return self.variant == "iabc"
 
     @property
+    def structure(self) -> Config:
+        """The static part: this config with every number (:data:`NUMBERS`) at its default.
+        Configs that differ only in numbers have equal structures (one compilation)."""
+        return dataclasses.replace(self, **{n: getattr(_P, n) for n in NUMBERS if n != "limit"},
+                                   limit=None)
+
+    @property
+    def params(self) -> Params:
+        """The numbers of this config as a :class:`Params` of arrays (``limit`` resolved)."""
+        f = jnp.result_type(float)
+        vals = {n: jnp.asarray(getattr(self, n), f) for n in NUMBERS if n != "limit"}
+        return Params(**vals, limit=jnp.asarray(self.abandon_limit, jnp.int32))
+
+    @property
     def cost_params(self) -> CostParams:
-        return CostParams(
-            weight=float(self.penalty_weight), buffer=float(self.penalty_buffer),
-            samples=self.penalty_samples, objective=self.objective,
-            # The traditional colony plans geometry only (unless the objective itself is
-            # current-aware); iabc always corrects for the current and the screened movers.
-            currents=self.improved or self.objective != "length",
-            max_crab=float(self.max_crab), movers=self.improved,
-            mover_weight=float(self.mover_weight),
-            mover_clearance=float(self.mover_clearance),
-            mover_horizon=float(self.mover_horizon))
+        """The cost's settings and numbers (plain Python numbers)."""
+        return _cost_params(self, self)
 
     @property
     def moves(self) -> colony.Moves:
@@ -155,6 +242,19 @@ class Config:
         return dataclasses.replace(self, **kwargs)
 
 
+def _cost_params(cfg: Config, p) -> CostParams:
+    """The cost settings of ``cfg`` (static) with the numbers of ``p`` (a Config or Params)."""
+    return CostParams(
+        weight=p.penalty_weight, buffer=p.penalty_buffer,
+        samples=cfg.penalty_samples, objective=cfg.objective,
+        # The traditional colony plans geometry only (unless the objective itself is
+        # current-aware); iabc always corrects for the current and the screened movers.
+        currents=cfg.improved or cfg.objective != "length",
+        max_crab=p.max_crab, movers=cfg.improved,
+        mover_weight=p.mover_weight, mover_clearance=p.mover_clearance,
+        mover_horizon=p.mover_horizon)
+
+
 class Result(NamedTuple):
     """What :func:`solve` returns (a pytree; batched results carry a leading axis)."""
 
@@ -170,30 +270,30 @@ class Result(NamedTuple):
     travel_time: jax.Array  # () time to sail `path` under the current (inf: a stretch fails)
 
 
-_TRACES = {"solve": 0}
 # Candidate polygons that get the (exact, comparatively costly) clearance certification.
 CERTIFY = 4
 
 
-def _active_movers(scene: Scene, cfg: Config):
+def _active_movers(scene: Scene, p: Params):
     """Eq. (8)-(10) screening from the start towards the goal."""
-    return movers.screen(scene.movers, scene.start, scene.goal, cfg.screen_usv, cfg.screen_line)
+    return movers.screen(scene.movers, scene.start, scene.goal, p.screen_usv, p.screen_line)
 
 
-def _path_objective(scene: Scene, cfg: Config, still: bool = False) -> colony.Objective:
+def _path_objective(scene: Scene, cfg: Config, p: Params,
+                    still: bool = False) -> colony.Objective:
     """Path cost with incremental re-evaluation: moving waypoint j changes two segments.
 
     With time-parameterised mover penalties a move shifts the timing of every later segment,
     so that case re-evaluates the whole polygon. ``still``: the current is known to be zero
     everywhere, so the length objective needs no current correction (it would add exactly 0).
     """
-    params = cfg.cost_params
+    params = _cost_params(cfg, p)
     if still and params.objective == "length":
         params = params._replace(currents=False)
     k = cfg.waypoints
     corners = sdf_corners(scene.sdf)
     timed = params.movers and scene.movers.pos.shape[0] > 0
-    active = _active_movers(scene, cfg) if timed else None
+    active = _active_movers(scene, p) if timed else None
 
     def full(x):
         poly = polygon(x.reshape(x.shape[0], k, 2), scene)
@@ -220,7 +320,7 @@ def _path_objective(scene: Scene, cfg: Config, still: bool = False) -> colony.Ob
     return colony.Objective(full, partial)
 
 
-def _initial_sources(key, scene: Scene, cfg: Config, lower, upper):
+def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper):
     h, w = scene.shape
     s, k = cfg.num_sources, cfg.waypoints
     if cfg.init == "uniform":
@@ -230,7 +330,7 @@ def _initial_sources(key, scene: Scene, cfg: Config, lower, upper):
     line = jnp.linspace(scene.start, scene.goal, k + 2)[1:-1]
     if cfg.init == "grid":
         route, glen, ok = gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
-        thresh = scene.margin + cfg.penalty_buffer
+        thresh = scene.margin + p.penalty_buffer
 
         def is_clear(p):
             return sdf_lookup(p, scene.sdf, h) >= thresh
@@ -239,7 +339,7 @@ def _initial_sources(key, scene: Scene, cfg: Config, lower, upper):
         glen = jnp.where(ok, glen, jnp.inf)
     else:
         base, glen = line, jnp.asarray(jnp.inf)
-    sigma = cfg.init_noise * jnp.arange(s) / max(s - 1, 1)
+    sigma = p.init_noise * jnp.arange(s) / max(s - 1, 1)
     noise = jax.random.normal(key, (s, k, 2)) * sigma[:, None, None]
     x0 = (base[None] + noise).reshape(s, 2 * k)
     return jnp.clip(x0, lower, upper), glen, jnp.clip(base.reshape(-1), lower, upper)
@@ -256,24 +356,24 @@ def _certified(clear, margin):
     return (clear >= margin) & (clear > 0)
 
 
-def _solve(scene: Scene, key, cfg: Config, still: bool = False) -> Result:
-    _TRACES["solve"] += 1
+def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False) -> Result:
     h, w = scene.shape
     k = cfg.waypoints
     lo = jnp.tile(jnp.stack([scene.margin, scene.margin]), k)
     hi = jnp.tile(jnp.stack([w - scene.margin, h - scene.margin]), k)
-    objective = _path_objective(scene, cfg, still)
+    objective = _path_objective(scene, cfg, p, still)
     k_init, k_run = jax.random.split(key)
-    x0, glen, seed = _initial_sources(k_init, scene, cfg, lo, hi)
+    x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi)
     state = colony.init(k_init, objective, lo, hi, cfg.num_sources, x0=x0)
     sampler = None
     if cfg.improved:
         # iabc scouts search around the best source instead of the whole box.
         def sampler(key, st):
-            return st.best_x + cfg.init_noise * jax.random.normal(key, st.best_x.shape)
+            return st.best_x + p.init_noise * jax.random.normal(key, st.best_x.shape)
 
+    moves = colony.Moves(group=2, guide=p.guide) if cfg.improved else colony.Moves()
     state, history = colony.run(state, k_run, objective, lo, hi, iterations=cfg.iterations,
-                                limit=cfg.abandon_limit, sampler=sampler, moves=cfg.moves)
+                                limit=p.limit, sampler=sampler, moves=moves)
 
     # Of the CERTIFY cheapest sources (the best ever seen among them) and the initial seed,
     # take the cheapest whose polygon is certified clear; if none is, the cheapest, which
@@ -288,18 +388,18 @@ def _solve(scene: Scene, key, cfg: Config, still: bool = False) -> Result:
     polys = polygon(cand.reshape(-1, k, 2), scene)
     extra = _certify_points(scene.shape)
     poly_clear = clearance.certify(polys, padded, h, w, extra)
-    sailable = jax.vmap(lambda p: jnp.isfinite(currents.travel_time(
-        p, scene, max_crab=cfg.max_crab, extra=extra)))(polys)
+    sailable = jax.vmap(lambda q: jnp.isfinite(currents.travel_time(
+        q, scene, max_crab=p.max_crab, extra=extra)))(polys)
     ok = _certified(poly_clear, scene.margin) & sailable
     pick = jnp.argmin(jnp.where(ok, costs, jnp.inf))
     pick = jnp.where(jnp.any(ok), pick, jnp.argmin(costs))
     poly = polys[pick]
 
     path, _ = smooth.safe_smooth(
-        poly, padded, h, w, scene.margin, cfg.smooth, spread=cfg.smooth_spread,
+        poly, padded, h, w, scene.margin, cfg.smooth, spread=p.smooth_spread,
         rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)
     clear = clearance.certify(path, padded, h, w, extra)
-    ttime = currents.travel_time(path, scene, max_crab=cfg.max_crab, extra=extra)
+    ttime = currents.travel_time(path, scene, max_crab=p.max_crab, extra=extra)
     feasible = _certified(clear, scene.margin) & jnp.isfinite(ttime)
     return Result(
         waypoints=poly, path=path, length=path_length(path), feasible=feasible,
@@ -308,7 +408,7 @@ def _solve(scene: Scene, key, cfg: Config, still: bool = False) -> Result:
     )
 
 
-_solve_jit = jax.jit(_solve, static_argnums=(2, 3))
+_solve_jit = jax.jit(_solve, static_argnums=(3, 4))
 
 
 def _still_water(scene: Scene) -> bool:
@@ -325,49 +425,116 @@ def _check_scene(scene):
                         f"{type(scene).__name__}")
 
 
-def solve(scene: Scene, *, key=None, config: Config | None = None) -> Result:
+def _check_config(config):
+    config = Config() if config is None else config
+    if not isinstance(config, Config):
+        raise TypeError(f"config: expected a jaxabc.Config, got {type(config).__name__}")
+    return config
+
+
+def _check_params(params, config: Config) -> Params:
+    """``params`` (default ``config.params``) as a Params of scalar arrays of fixed dtypes."""
+    if params is None:
+        return config.params
+    if not isinstance(params, Params):
+        raise TypeError(f"params: expected a jaxabc.Params (e.g. config.params), got "
+                        f"{type(params).__name__}")
+    if params.limit is None:
+        params = params._replace(limit=config.abandon_limit)
+    f = jnp.result_type(float)
+    out = {}
+    for name, v in params._asdict().items():
+        if isinstance(v, (str, bytes, bool)) or v is None:
+            raise TypeError(f"params.{name}: expected a number or a numeric array, got {v!r}")
+        try:
+            a = jnp.asarray(v, jnp.int32 if name == "limit" else f)
+        except TypeError as e:
+            raise TypeError(f"params.{name}: expected a number or a numeric array, got "
+                            f"{v!r}") from e
+        if a.shape != ():
+            raise ValueError(f"params.{name}: expected a scalar, got shape {a.shape}; "
+                             f"vmap over a Params.sweep(...) for many parameter sets")
+        out[name] = a
+    return Params(**out)
+
+
+def _check_key(key, name="key", batch=None):
+    """A typed (``jax.random.key``) or raw uint32 PRNG key; ``batch``: expected count."""
+    if key is None:
+        return None
+    if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
+        raise TypeError(f"{name}: expected a JAX PRNG key such as jax.random.key({key}), "
+                        f"got the integer {key!r}")
+    if not hasattr(key, "dtype") or not hasattr(key, "shape"):
+        raise TypeError(f"{name}: expected a JAX PRNG key (jax.random.key), got "
+                        f"{type(key).__name__}")
+    typed = jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key)
+    lead = key.shape if typed else key.shape[:-1]
+    if not typed and (key.dtype != jnp.uint32 or key.ndim < 1 or key.shape[-1] != 2):
+        raise TypeError(f"{name}: expected a JAX PRNG key (jax.random.key), got an array of "
+                        f"dtype {key.dtype} and shape {key.shape}")
+    want = () if batch is None else (batch,)
+    if tuple(lead) != want:
+        what = "one key" if batch is None else f"{batch} keys, jax.random.split(key, {batch})"
+        raise ValueError(f"{name}: expected {what}; got key shape {tuple(lead)}")
+    return key
+
+
+def solve(scene: Scene, *, key=None, config: Config | None = None,
+          params: Params | None = None) -> Result:
     """Plans a short, smooth, collision-checked path for one scene (jit-compiled, vmappable).
 
     Args:
       scene: an unbatched :class:`Scene` (``vmap`` over a stacked batch for many).
       key: a JAX PRNG key; default ``jax.random.key(0)``.
-      config: a :class:`Config`; default ``Config()``.
+      config: a :class:`Config`; default ``Config()``. Only ``config.structure`` is static:
+        configs that differ in numbers alone share one compilation.
+      params: the numbers (:class:`Params`); default ``config.params``. When given, they
+        replace the config's numbers; traced, so ``jax.vmap`` over a ``Params.sweep(...)``
+        solves many parameter sets in one call.
 
     Returns:
       A :class:`Result`. ``result.feasible`` is True only if ``result.path`` was certified
       to keep ``scene.margin`` from every blocked cell and the map border.
 
     Examples:
-      >>> import jaxabc
-      >>> r = jaxabc.solve(jaxabc.scenes.paper(1), config=jaxabc.Config(iterations=20))
+      >>> import jax, jaxabc
+      >>> cfg = jaxabc.Config(iterations=20)
+      >>> r = jaxabc.solve(jaxabc.scenes.paper(1), config=cfg)
       >>> r.path.shape[-1], bool(r.feasible)
       (2, True)
+      >>> sweep = cfg.params.sweep(penalty_weight=jax.numpy.array([50.0, 200.0]))
+      >>> rs = jax.vmap(lambda p: jaxabc.solve(jaxabc.scenes.paper(1), config=cfg,
+      ...                                       params=p))(sweep)
+      >>> rs.length.shape
+      (2,)
     """
     _check_scene(scene)
     if scene.grid.ndim != 2:
         raise ValueError(f"scene: expected one scene with a (H, W) grid, got grid shape "
                          f"{scene.grid.shape}; use jax.vmap or solve_batch for batches")
-    config = Config() if config is None else config
-    if not isinstance(config, Config):
-        raise TypeError(f"config: expected a jaxabc.Config, got {type(config).__name__}")
-    key = jax.random.key(0) if key is None else key
-    return _solve_jit(scene, key, config, _still_water(scene))
+    config = _check_config(config)
+    params = _check_params(params, config)
+    key = jax.random.key(0) if key is None else _check_key(key)
+    return _solve_jit(scene, key, params, config.structure, _still_water(scene))
 
 
-def _solve_batch(scenes, keys, config, still=False):
-    return jax.vmap(lambda s, k: _solve(s, k, config, still))(scenes, keys)
+def _solve_batch(scenes, keys, params, config, still=False):
+    return jax.vmap(lambda s, k: _solve(s, k, params, config, still))(scenes, keys)
 
 
-_solve_batch_jit = jax.jit(_solve_batch, static_argnums=(2, 3))
+_solve_batch_jit = jax.jit(_solve_batch, static_argnums=(3, 4))
 
 
-def solve_batch(scenes: Scene, keys=None, config: Config | None = None) -> Result:
+def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
+                params: Params | None = None) -> Result:
     """Solves a stacked batch of scenes (leading axis ``B``), one key per scene.
 
     Args:
       scenes: a batched :class:`Scene` (``stack_scenes``).
       keys: ``(B,)`` keys; default ``jax.random.split(jax.random.key(0), B)``.
       config: a :class:`Config`.
+      params: the numbers, shared by the batch (:class:`Params`); default ``config.params``.
 
     Returns:
       A batched :class:`Result`; element ``b`` equals ``solve(scenes[b], key=keys[b])``.
@@ -377,7 +544,13 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None) -> Resul
         raise ValueError(f"scenes: expected a batch with grid shape (B, H, W), got "
                          f"{scenes.grid.shape}; use jaxabc.stack_scenes")
     b = scenes.grid.shape[0]
-    config = Config() if config is None else config
+    if isinstance(keys, Config):
+        raise TypeError("keys: got a Config; pass it by name, solve_batch(scenes, "
+                        "config=cfg), or give the keys second")
+    config = _check_config(config)
+    params = _check_params(params, config)
     if keys is None:
         keys = jax.random.split(jax.random.key(0), b)
-    return _solve_batch_jit(scenes, keys, config, _still_water(scenes))
+    else:
+        keys = _check_key(keys, "keys", batch=b)
+    return _solve_batch_jit(scenes, keys, params, config.structure, _still_water(scenes))

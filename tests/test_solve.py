@@ -3,8 +3,8 @@ geometry, optimality bounds, determinism, batching, tracing and argument validat
 
 from __future__ import annotations
 
+import contextlib
 import math
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -17,10 +17,6 @@ try:
     from . import reference as ref
 except ImportError:  # tests/ is not a package: pytest puts tests/ itself on sys.path
     import reference as ref
-
-# The module that defines solve (it holds the trace counter).
-solve_mod = sys.modules[jaxabc.solve.__module__]
-
 
 def _np(tree):
     return jax.tree_util.tree_map(np.asarray, tree)
@@ -240,28 +236,82 @@ def test_solve_batch_default_keys(batch_inputs, small_cfg):
 # --------------------------------------------------------------------------------------------
 
 
+@contextlib.contextmanager
+def count_traces(fun_name):
+    """Counts the times jax traces a function named ``fun_name`` for compilation (jax's own
+    compile events)."""
+    box = [0]
+
+    def listener(event, duration, **kw):
+        del duration
+        if event == "/jax/core/compile/jaxpr_trace_duration" and kw.get("fun_name") == fun_name:
+            box[0] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield box
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+
+
 def test_solve_traces_once_per_config_and_shape(tiny_scene, paper_results, small_cfg):
     cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none")
     other = jaxabc.Scene.from_grid(np.asarray(tiny_scene.grid), start=(1.5, 6.5),
                                    goal=(6.5, 1.5), margin=0.2)
-    n0 = solve_mod._TRACES["solve"]
-    r1 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(1), config=cfg))
-    assert solve_mod._TRACES["solve"] == n0 + 1
-    r2 = _np(jaxabc.solve(other, key=jax.random.key(2), config=cfg))
-    r3 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(3), config=jaxabc.Config(
-        num_sources=4, waypoints=2, iterations=3, smooth="none")))  # equal, not identical
-    assert solve_mod._TRACES["solve"] == n0 + 1
-    # smooth="none": the path is the waypoint polygon.
-    np.testing.assert_array_equal(r1.path, r1.waypoints)
-    assert r1.waypoints.shape == (4, 2) and r1.history.shape == (3,)
-    np.testing.assert_array_equal(r2.path[0], [1.5, 6.5])
-    assert not np.array_equal(r1.waypoints, r3.waypoints)
-    # A different grid shape traces again ...
-    jaxabc.solve(jaxabc.pad_scene(tiny_scene, (9, 8)), key=jax.random.key(1), config=cfg)
-    assert solve_mod._TRACES["solve"] == n0 + 2
-    # ... while a (config, shape) pair compiled earlier (by the paper_results fixture) does not.
-    jaxabc.solve(jaxabc.scenes.paper(3), key=jax.random.key(9), config=small_cfg)
-    assert solve_mod._TRACES["solve"] == n0 + 2
+    with count_traces("_solve") as n:
+        r1 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(1), config=cfg))
+        assert n[0] == 1
+        r2 = _np(jaxabc.solve(other, key=jax.random.key(2), config=cfg))
+        r3 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(3), config=jaxabc.Config(
+            num_sources=4, waypoints=2, iterations=3, smooth="none")))  # equal, not identical
+        # Numbers are traced: another weight, noise, spread or limit does not recompile ...
+        r4 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(1), config=cfg.replace(
+            penalty_weight=3.0, init_noise=0.1, smooth_spread=0.2, limit=2, max_crab=1.0)))
+        assert n[0] == 1
+        # ... and gives what the same numbers passed as params give.
+        r5 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(1), config=cfg,
+                              params=cfg.replace(penalty_weight=3.0, init_noise=0.1,
+                                                 smooth_spread=0.2, limit=2,
+                                                 max_crab=1.0).params))
+        assert n[0] == 1
+        # smooth="none": the path is the waypoint polygon.
+        np.testing.assert_array_equal(r1.path, r1.waypoints)
+        assert r1.waypoints.shape == (4, 2) and r1.history.shape == (3,)
+        np.testing.assert_array_equal(r2.path[0], [1.5, 6.5])
+        assert not np.array_equal(r1.waypoints, r3.waypoints)
+        assert not np.array_equal(r1.history, r4.history)
+        np.testing.assert_array_equal(r4.waypoints, r5.waypoints)
+        # A different grid shape traces again ...
+        jaxabc.solve(jaxabc.pad_scene(tiny_scene, (9, 8)), key=jax.random.key(1), config=cfg)
+        assert n[0] == 2
+        # ... while a (structure, shape) pair compiled earlier (by paper_results) does not.
+        jaxabc.solve(jaxabc.scenes.paper(3), key=jax.random.key(9), config=small_cfg)
+        assert n[0] == 2
+
+
+def test_vmapped_penalty_weight_sweep(tiny_scene):
+    """32 penalty weights in one vmapped call; each element equals its own solve, and the
+    cost reported is the cost under that element's weight."""
+    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none")
+    weights = jnp.linspace(0.0, 310.0, 32)
+    sweep = cfg.params.sweep(penalty_weight=weights)
+    assert sweep.limit.shape == (32,) and sweep.guide.shape == (32,)
+    key = jax.random.key(1)
+    rs = _np(jax.vmap(lambda p: jaxabc.solve(tiny_scene, key=key, config=cfg, params=p))(
+        sweep))
+    assert rs.cost.shape == (32,) and rs.waypoints.shape == (32, 4, 2)
+    for i in (0, 31):
+        one = _np(jaxabc.solve(tiny_scene, key=key, config=cfg.replace(
+            penalty_weight=float(weights[i]))))
+        np.testing.assert_allclose(rs.waypoints[i], one.waypoints, atol=1e-5)
+        want = jaxabc.path_cost(jnp.asarray(rs.waypoints[i, 1:-1]), tiny_scene,
+                                cfg.replace(penalty_weight=float(weights[i])).cost_params)
+        assert float(rs.cost[i]) == pytest.approx(float(want), rel=1e-4)
+    # The weight matters: weight 0 ignores obstacles, so its polygon cuts through the wall
+    # at least as often as the heaviest one does.
+    g = np.asarray(tiny_scene.grid)
+    clear = [ref.polyline_clearance(g, rs.waypoints[i].astype(np.float64)) for i in (0, 31)]
+    assert clear[0] <= clear[1]
 
 
 # --------------------------------------------------------------------------------------------
