@@ -240,3 +240,18 @@ def read_scen(path) -> list[Scenario]:
             continue
         out.append(_parse_scen_row(name, i, line))
     return out
+
+
+# Scene and result files (JSON / GeoJSON) and grids from images: see jaxabc.formats.
+from jaxabc.formats import (  # noqa: E402
+    load_config,
+    load_result,
+    load_scene,
+    read_grid,
+    read_image,
+    save_result,
+    save_scene,
+)
+
+__all__ += ["load_config", "load_result", "load_scene", "read_grid", "read_image",
+            "save_result", "save_scene"]
