@@ -23,6 +23,14 @@ def timed(fn, *args, repeats: int = 5):
     return first, statistics.median(runs), out
 
 
+def overrides(args) -> dict:
+    """``Config`` fields given on the command line (``--sources``, ``--waypoints``,
+    ``--iterations``; None = the default)."""
+    names = {"sources": "num_sources", "waypoints": "waypoints", "iterations": "iterations"}
+    return {f: getattr(args, a) for a, f in names.items()
+            if getattr(args, a, None) is not None}
+
+
 def machine() -> str:
     return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
             f"jax {jax.__version__} on {jax.default_backend()}")

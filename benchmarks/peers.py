@@ -228,7 +228,7 @@ def main():
     # and element (seed 0) equals the single-scene solve with key(0).
     keys = jax.vmap(jax.random.key)(jnp.arange(bsz) // ns)
     k = cfg.waypoints
-    extra = planner._certify_points(scenes[0].shape)
+    extra = planner.certify_points(scenes[0].shape)
 
     @jax.jit
     def certify_polys(polys, grid, margin):

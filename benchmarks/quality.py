@@ -31,7 +31,12 @@ def main():
     ap.add_argument("--random", type=int, default=100, help="number of random scenes")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--md", default=None)
+    ap.add_argument("--sources", type=int, default=None, help="override Config.num_sources")
+    ap.add_argument("--waypoints", type=int, default=None, help="override Config.waypoints")
+    ap.add_argument("--iterations", type=int, default=None, help="override Config.iterations")
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
+    cfg = jaxabc.Config(**_util.overrides(args))
 
     paper = [jaxabc.scenes.paper(i) for i in range(1, 5)]
     rnd = jaxabc.scenes.random_batch(jax.random.key(args.seed), args.random, (20, 20),
@@ -40,7 +45,8 @@ def main():
     batch = jaxabc.stack_scenes(paper + rnd_list)
     n = len(paper) + args.random
     keys = jax.random.split(jax.random.key(0), n)
-    comp, run, res = _util.timed(lambda s, k: jaxabc.solve_batch(s, k), batch, keys, repeats=3)
+    comp, run, res = _util.timed(lambda s, k: jaxabc.solve_batch(s, k, cfg), batch, keys,
+                                 repeats=args.repeats)
 
     rows = []
     stats = {"paper": [], "random": []}

@@ -11,8 +11,9 @@ process on the same batch:
   numbers included), and random numbers alone;
 * cost evaluation: the rest.
 
-It also times a naive variant that re-evaluates the whole path after every move (no
-incremental two-segment update), as a ratio against the default.
+It also times the colony loop alone (uniform start, the planner's path objective) twice: with
+the incremental two-segment update of :func:`jaxabc.cost.path_objective` and with a naive
+objective that re-evaluates the whole path after every move, as a ratio.
 """
 
 from __future__ import annotations
@@ -29,70 +30,84 @@ import _util  # noqa: E402
 
 import jaxabc  # noqa: E402
 from jaxabc import colony  # noqa: E402
-from jaxabc import planner as solve_mod  # noqa: E402
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--sources", type=int, default=None, help="override Config.num_sources")
+    ap.add_argument("--waypoints", type=int, default=None, help="override Config.waypoints")
+    ap.add_argument("--iterations", type=int, default=None, help="override Config.iterations")
     ap.add_argument("--md", default=None, help="also write the table to this Markdown file")
     args = ap.parse_args()
     b = args.batch
-    cfg = jaxabc.Config()
+    cfg = jaxabc.Config(**_util.overrides(args))
     scenes = jaxabc.scenes.random_batch(jax.random.key(2024), b, (20, 20), (0.1, 0.3))
     keys = jax.random.split(jax.random.key(0), b)
 
     def solve_fn(c):
-        return jax.jit(lambda s, k: jaxabc.solve_batch(s, k, c))
+        return lambda s, k: jaxabc.solve_batch(s, k, c)  # jit-compiled inside
 
     comp, full, res = _util.timed(solve_fn(cfg), scenes, keys, repeats=args.repeats)
     _, fixed, _ = _util.timed(solve_fn(cfg.replace(iterations=1)), scenes, keys,
                               repeats=args.repeats)
 
     s, d, t = cfg.num_sources, cfg.dim, cfg.iterations
-    lo = jnp.zeros(d)
-    hi = jnp.ones(d) * 20
 
     def trivial(x):
         return jnp.sum(x, -1)
 
-    @jax.jit
-    def bookkeeping(keys):
-        def one(k):
-            st = colony.init(k, trivial, lo, hi, s)
-            st, h = colony.run(st, k, trivial, lo, hi, iterations=t, limit=cfg.abandon_limit)
-            return h
-        return jax.vmap(one)(keys)
+    es = colony.ABC(num_sources=s, num_dims=d)
 
-    _, book, _ = _util.timed(bookkeeping, keys, repeats=args.repeats)
+    def colony_loop(make_objective):
+        """The planner's colony loop (ask/tell rounds) on each scene, from uniform sources."""
+        @jax.jit
+        def go(scenes, keys):
+            def one(scene, k):
+                ob = make_objective(scene)
+                m = scene.margin
+                h, w = scene.shape
+                p = es.default_params(jnp.tile(jnp.stack([m, m]), cfg.waypoints),
+                                      jnp.tile(jnp.stack([w - m, h - m]), cfg.waypoints),
+                                      limit=cfg.abandon_limit)
+                x0 = es.initial(k, p)
+                c0, a0 = colony.as_objective(ob).full(x0)
+                st = es.init(k, c0, x0, p, aux=a0)
+                return colony.optimize(es, ob, st, k, p, iterations=t)[1]
+            return jax.vmap(one)(scenes, keys)
+        return go
+
+    _, book, _ = _util.timed(
+        colony_loop(lambda scene: trivial), scenes, keys, repeats=args.repeats)
 
     @jax.jit
     def rng_only(keys):
         def one(k):
             def body(c, kk):
-                k1, k2, k3 = jax.random.split(kk, 3)
-                u = (jnp.sum(jax.random.uniform(k1, (3, s))) + jnp.sum(
-                    jax.random.uniform(k2, (4, s))) + jnp.sum(jax.random.uniform(k3, (d,))))
+                u = 0.0
+                for k1 in jax.random.split(kk):  # the draws of two ask rounds
+                    k2, k3 = jax.random.split(k1)
+                    u = u + (jnp.sum(jax.random.uniform(k2, (4, s)))
+                             + jnp.sum(jax.random.uniform(k3, (d,))))
                 return c + u, None
             return jax.lax.scan(body, 0.0, jax.random.split(k, t))[0]
         return jax.vmap(one)(keys)
 
     _, rng, _ = _util.timed(rng_only, keys, repeats=args.repeats)
 
-    # Naive variant: every move re-evaluates all K + 1 segments.
-    orig = solve_mod._path_objective
+    # The colony loop with the incremental path objective, and with a naive one that
+    # re-evaluates all K + 1 segments after every move (same moves, same costs).
+    def incremental(scene):
+        return jaxabc.cost.path_objective(scene, cfg.cost_params, waypoints=cfg.waypoints)
 
-    def naive_objective(scene, c):
-        ob = orig(scene, c)
+    def naive(scene):
+        ob = incremental(scene)
         return colony.Objective(ob.full, lambda x, dims, aux: ob.full(x))
 
-    solve_mod._path_objective = naive_objective
-    try:
-        _, naive, _ = _util.timed(solve_fn(cfg.replace(num_sources=s + 0)), scenes, keys,
-                                  repeats=max(1, args.repeats // 2))
-    finally:
-        solve_mod._path_objective = orig
+    nrep = max(1, args.repeats // 2)
+    _, inc_loop, _ = _util.timed(colony_loop(incremental), scenes, keys, repeats=nrep)
+    _, naive_loop, _ = _util.timed(colony_loop(naive), scenes, keys, repeats=nrep)
 
     loop = full - fixed
     cost_eval = max(loop - book, 0.0)
@@ -108,8 +123,11 @@ def main():
          f"{book / b * 1e3:.2f}", "", f"{book / full * 100:.0f} %"],
         ["    of which random numbers alone", f"{rng * 1e3:.0f}", f"{rng / b * 1e3:.2f}", "",
          f"{rng / full * 100:.0f} %"],
-        ["naive: full path re-evaluation per move", f"{naive * 1e3:.0f}",
-         f"{naive / b * 1e3:.2f}", f"{b / naive:.0f}", f"{naive / full:.2f}x default"],
+        ["colony loop alone, incremental path cost", f"{inc_loop * 1e3:.0f}",
+         f"{inc_loop / b * 1e3:.2f}", f"{b / inc_loop:.0f}", f"{inc_loop / full * 100:.0f} %"],
+        ["colony loop alone, naive: full path re-evaluation per move",
+         f"{naive_loop * 1e3:.0f}", f"{naive_loop / b * 1e3:.2f}", f"{b / naive_loop:.0f}",
+         f"{naive_loop / inc_loop:.2f}x incremental"],
     ]
     print(f"machine: {_util.machine()}")
     print(f"batch: {b} random 20x20 scenes, density 10-30 %; config: S={s}, K={cfg.waypoints},"

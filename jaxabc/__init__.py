@@ -29,6 +29,16 @@ from jaxabc.scene import (
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):
+    # jaxabc.plot on first use: matplotlib stays out of `import jaxabc`.
+    if name == "plot":
+        import importlib
+
+        return importlib.import_module("jaxabc.plot")
+    raise AttributeError(f"module 'jaxabc' has no attribute {name!r}")
+
+
 __all__ = [
     "AvoidParams",
     "Config",
@@ -49,6 +59,7 @@ __all__ = [
     "pad_grid",
     "pad_scene",
     "path_cost",
+    "plot",
     "path_length",
     "progress",
     "scenes",

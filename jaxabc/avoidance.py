@@ -91,7 +91,7 @@ class Rollout(NamedTuple):
     usv: jax.Array  # (T, 2) vehicle positions after each step
     movers: jax.Array  # (T, M, 2) mover positions after each step (frozen after arrival)
     rule: jax.Array  # (T,) int32 rule that acted (see RULES)
-    speed: jax.Array  # (T,) speed factor commanded (1 = nominal)
+    speed: jax.Array  # (T,) speed factor reached under the acceleration limit (1 = nominal)
     reached: jax.Array  # () bool, arrived at the goal
     collided: jax.Array  # () bool, separation below a mover's radius at a step before arrival
     arrival_time: jax.Array  # () time of arrival (inf if not reached)

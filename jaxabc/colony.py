@@ -31,6 +31,7 @@ Objectives that are cheap to re-evaluate after a one-coordinate change can suppl
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -51,9 +52,15 @@ class Objective(NamedTuple):
 
 
 def as_objective(f) -> Objective:
-    """Wraps ``f(x (S, D)) -> (S,)`` as an :class:`Objective` (no incremental evaluation)."""
+    """Wraps ``f(x (S, D)) -> (S,)`` as an :class:`Objective` (no incremental evaluation).
+
+    Anything with ``full`` and ``partial`` evaluators (such as
+    :func:`jaxabc.cost.path_objective`) is taken as it is.
+    """
     if isinstance(f, Objective):
         return f
+    if hasattr(f, "full") and hasattr(f, "partial"):
+        return Objective(f.full, f.partial)
 
     def full(x):
         return f(x), jnp.zeros(x.shape[:1], x.dtype)
@@ -88,6 +95,7 @@ class ColonyState(NamedTuple):
     best_x: jax.Array  # (D,) float, best source found so far
     best_cost: jax.Array  # () float, its cost
     evaluations: jax.Array  # () int32, objective evaluations that the algorithm counts
+    phase: Any = 0  # () int32, the next ask/tell round of :class:`ABC` (0 employed, 1 onlooker)
 
 
 def fitness(costs):
@@ -109,8 +117,12 @@ def roulette(fit, u):
     return jnp.minimum(idx, n - 1).astype(jnp.int32)
 
 
-def _clean(costs):
+def clean(costs):
+    """NaN costs mapped to ``+inf`` (how the colony ranks them)."""
     return jnp.where(jnp.isnan(costs), jnp.inf, costs)
+
+
+_clean = clean
 
 
 def _track_best(state: ColonyState) -> ColonyState:
@@ -363,3 +375,214 @@ def minimize(objective, lower, upper, key, *, num_sources: int = 32, iterations:
     state, hist = run(state, kr, objective, lower, upper, iterations=iterations, limit=limit,
                       sampler=sampler, moves=moves)
     return MinimizeResult(state.best_x, state.best_cost, hist, state.evaluations, state)
+
+
+# --------------------------------------------------------------------------------------------
+# The colony as a strategy: init / ask / tell (the caller evaluates)
+# --------------------------------------------------------------------------------------------
+
+
+class ABCParams(NamedTuple):
+    """The strategy's numbers (a pytree; traced, so they can be swept with ``vmap``)."""
+
+    lower: jax.Array  # (D,) float, lower bounds
+    upper: jax.Array  # (D,) float, upper bounds
+    limit: jax.Array  # () int, trials before a source is abandoned (Eq. 6)
+    guide: jax.Array  # () float, GABC step size ``C`` (used when ``ABC.guided``)
+
+
+class Ask(NamedTuple):
+    """Candidates that :meth:`ABC.ask` wants evaluated."""
+
+    x: jax.Array  # (S, D) float, one move per bee, each from source `parent`
+    parent: jax.Array  # (S,) int32, the source each candidate moved from
+    dims: jax.Array  # (S,) int32, the first coordinate of the moved group
+    scout: jax.Array  # (D,) float, the scout's fresh source (evaluate in full)
+
+
+class Fitness(NamedTuple):
+    """Evaluated candidates of an :class:`Ask`, for :meth:`ABC.tell`."""
+
+    costs: jax.Array  # (S,) float, cost of `ask.x`
+    aux: Any  # pytree with leading axis S (or None): the objective's cache for `ask.x`
+    scout_cost: jax.Array  # () float, cost of `ask.scout`
+    scout_aux: Any  # pytree, leading axis 1 (or None): the cache for `ask.scout`
+
+
+def evaluate(objective, ask: Ask, state: ColonyState) -> Fitness:
+    """Evaluates an :class:`Ask`: moves incrementally from their parents' caches (when the
+    objective has a ``partial`` evaluator), the scout in full."""
+    objective = as_objective(objective)
+    c, aux = objective.partial(ask.x, ask.dims, _take(state.aux, ask.parent))
+    sc, saux = objective.full(ask.scout[None])
+    return Fitness(c, aux, sc[0], saux)
+
+
+@dataclasses.dataclass(frozen=True)
+class ABC:
+    """The colony as an ask/tell strategy (evosax shape); the static settings live here.
+
+    One ABC iteration is two ask/tell rounds: the employed bees (one Eq. 3 move per source),
+    then the onlookers (roulette, Eq. 4-5) together with the scout (Eq. 6, at most one per
+    iteration). ``state.phase`` says which round comes next. The caller evaluates the
+    candidates, which lets an objective re-evaluate a move incrementally from its parent's
+    cache (``Fitness.aux``); :func:`evaluate` does that for an :class:`Objective`.
+
+    Semantics as :func:`step`, except that the scout's fresh source is drawn (by ``sampler``)
+    before the onlookers move rather than after.
+
+    Attributes:
+      num_sources: ``S``.
+      num_dims: ``D``.
+      group: consecutive coordinates that move together (2: one 2-D waypoint).
+      guided: add GABC's best-guided term with step size ``params.guide``.
+      sampler: optional ``sampler(key, state, params) -> (D,)`` scout source; default uniform
+        in the bounds.
+
+    Examples:
+      >>> import jax, jax.numpy as jnp
+      >>> from jaxabc import colony
+      >>> f = lambda x: jnp.sum((x - 1.0) ** 2, -1)
+      >>> es = colony.ABC(num_sources=16, num_dims=3)
+      >>> params = es.default_params(-5 * jnp.ones(3), 5 * jnp.ones(3))
+      >>> def run(key):
+      ...     k0, k1 = jax.random.split(key)
+      ...     x0 = es.initial(k0, params)
+      ...     state = es.init(k0, f(x0), x0, params)
+      ...     def body(st, k):
+      ...         ask = es.ask(k, st, params)
+      ...         return es.tell(ask, colony.evaluate(f, ask, st), st, params), None
+      ...     return jax.lax.scan(body, state, jax.random.split(k1, 400))[0]
+      >>> bool(jax.jit(run)(jax.random.key(0)).best_cost < 1e-3)
+      True
+    """
+
+    num_sources: int
+    num_dims: int
+    group: int = 1
+    guided: bool = False
+    sampler: Callable | None = None
+
+    def __post_init__(self):
+        for name, lo in (("num_sources", 2), ("num_dims", 1), ("group", 1)):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+                raise ValueError(f"ABC.{name}: expected an integer >= {lo}, got {v!r}")
+        if self.num_dims % self.group:
+            raise ValueError(f"ABC.group: {self.group} does not divide num_dims "
+                             f"{self.num_dims}")
+
+    @property
+    def moves(self) -> Moves:
+        return Moves(group=self.group, guide=1.0 if self.guided else 0.0)
+
+    def default_params(self, lower, upper, *, limit=None, guide=1.5) -> ABCParams:
+        """Bounds and numbers; ``limit`` defaults to ``S * D / 2``."""
+        lower = jnp.asarray(lower, jnp.result_type(float))
+        upper = jnp.asarray(upper, lower.dtype)
+        if lower.shape != (self.num_dims,) or upper.shape != (self.num_dims,):
+            raise ValueError(f"lower/upper: expected shape ({self.num_dims},), got "
+                             f"{lower.shape}, {upper.shape}")
+        limit = self.num_sources * self.num_dims // 2 if limit is None else limit
+        return ABCParams(lower, upper, jnp.asarray(limit, jnp.int32),
+                         jnp.asarray(guide, lower.dtype))
+
+    def initial(self, key, params: ABCParams):
+        """``(S, D)`` uniform sources in the bounds (Eq. 2), to evaluate and pass to
+        :meth:`init`."""
+        u = jax.random.uniform(key, (self.num_sources, self.num_dims), params.lower.dtype)
+        return params.lower + (params.upper - params.lower) * u
+
+    def init(self, key, costs, x, params: ABCParams, aux=None) -> ColonyState:
+        """The colony of the evaluated sources ``x (S, D)`` with ``costs (S,)``."""
+        del key
+        x = jnp.clip(jnp.asarray(x, params.lower.dtype), params.lower, params.upper)
+        aux = jnp.zeros(x.shape[:1], x.dtype) if aux is None else aux
+        state = ColonyState(
+            sources=x, costs=clean(costs), aux=aux,
+            trials=jnp.zeros(x.shape[0], jnp.int32),
+            best_x=x[0], best_cost=jnp.asarray(jnp.inf, x.dtype),
+            evaluations=jnp.asarray(x.shape[0], jnp.int32),
+            phase=jnp.asarray(0, jnp.int32))
+        return _track_best(state)
+
+    def ask(self, key, state: ColonyState, params: ABCParams) -> Ask:
+        """Candidates of the next round: employed moves (phase 0) or onlooker moves and a
+        scout source (phase 1)."""
+        s = self.num_sources
+        moves = Moves(group=self.group, guide=params.guide if self.guided else 0.0)
+        r = _rows(moves)
+        k_move, k_scout = jax.random.split(key)
+        u = jax.random.uniform(k_move, (r + 1, s), state.sources.dtype)
+        onlook = roulette(fitness(state.costs), u[r])
+        parent = jnp.where(state.phase == 0, jnp.arange(s, dtype=jnp.int32), onlook)
+        cand, dims, _ = _neighbour(u[:r], state.sources, parent, params.lower, params.upper,
+                                   state.best_x, moves)
+        if self.sampler is None:
+            su = jax.random.uniform(k_scout, params.lower.shape, params.lower.dtype)
+            new = params.lower + (params.upper - params.lower) * su  # Eq. (6)
+        else:
+            new = self.sampler(k_scout, state, params)
+        return Ask(cand, parent, dims, jnp.clip(new, params.lower, params.upper))
+
+    def tell(self, ask: Ask, fit: Fitness, state: ColonyState,
+             params: ABCParams) -> ColonyState:
+        """Greedy selection of the round's moves (the best move per source competes with it),
+        then, after the onlooker round, the scout."""
+        s = self.num_sources
+        c = clean(fit.costs)
+        aux = jnp.zeros(c.shape, state.sources.dtype) if fit.aux is None else fit.aux
+        choice = ask.parent
+        # Best candidate per parent (ties: lowest bee index). In the employed round every
+        # source is the parent of exactly one move, which makes this the plain greedy step.
+        group_min = jax.ops.segment_min(c, choice, num_segments=s)
+        is_min = c == group_min[choice]
+        winner = jax.ops.segment_min(jnp.where(is_min, jnp.arange(s), s), choice,
+                                     num_segments=s)
+        has = winner < s
+        w = jnp.minimum(winner, s - 1)
+        better = has & (group_min < state.costs)
+        tries = jax.ops.segment_sum(jnp.ones(s, jnp.int32), choice, num_segments=s)
+        state = state._replace(
+            sources=jnp.where(better[:, None], ask.x[w], state.sources),
+            costs=jnp.where(better, group_min, state.costs),
+            aux=_where(better, _take(aux, w), state.aux),
+            trials=jnp.where(better, 0, state.trials + tries),
+            evaluations=state.evaluations + s,
+        )
+        state = _track_best(state)
+        # Scout (Eq. 6), after the onlookers only.
+        i = jnp.argmax(state.trials)
+        fire = (state.phase == 1) & (state.trials[i] > params.limit)
+        mask = (jnp.arange(s) == i) & fire
+        sc = clean(fit.scout_cost)
+        saux = (jnp.zeros((1,), state.sources.dtype) if fit.scout_aux is None
+                else fit.scout_aux)
+        state = state._replace(
+            sources=jnp.where(mask[:, None], ask.scout[None], state.sources),
+            costs=jnp.where(mask, sc, state.costs),
+            aux=_where(mask, jax.tree_util.tree_map(
+                lambda a, b: jnp.broadcast_to(a, b.shape), saux, state.aux), state.aux),
+            trials=jnp.where(mask, 0, state.trials),
+            evaluations=state.evaluations + fire.astype(jnp.int32),
+            phase=1 - state.phase,
+        )
+        return _track_best(state)
+
+
+def optimize(strategy: ABC, objective, state: ColonyState, key, params: ABCParams, *,
+             iterations: int):
+    """Runs ``iterations`` ABC iterations (two ask/tell rounds each) with one ``lax.scan``.
+
+    Returns:
+      ``(final_state, history)``; ``history (iterations,)`` is the best cost after each.
+    """
+    objective = as_objective(objective)
+
+    def body(st, k):
+        for kk in jax.random.split(k):
+            ask = strategy.ask(kk, st, params)
+            st = strategy.tell(ask, evaluate(objective, ask, st), st, params)
+        return st, st.best_cost
+
+    return jax.lax.scan(body, state, jax.random.split(key, iterations))

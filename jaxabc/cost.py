@@ -15,6 +15,7 @@ useful gradient everywhere near and inside obstacles.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -195,6 +196,72 @@ def polygon(waypoints, scene: Scene):
     return jnp.concatenate([s, waypoints, g], -2)
 
 
+class PathObjective(NamedTuple):
+    """The path cost as a colony objective over flat sources ``x (S, 2K)`` (a
+    :class:`jaxabc.colony.Objective`).
+
+    ``full(x) -> (cost (S,), segment costs (S, K + 1))``; ``partial(x, dims, seg)``
+    re-evaluates sources of which only waypoint ``dims // 2`` moved, from the segment costs
+    ``seg`` of the sources they came from: only the two segments at that waypoint change.
+    """
+
+    full: Callable
+    partial: Callable
+
+
+def path_objective(scene: Scene, params: CostParams | None = None, *, waypoints: int,
+                   active=None) -> PathObjective:
+    """The incremental path objective of ``waypoints`` (``K``) interior waypoints.
+
+    With a time-parameterised mover penalty (``params.movers`` and a scene with movers) a
+    move shifts the timing of every later segment, so ``partial`` re-evaluates the whole
+    polygon.
+
+    Args:
+      scene: an unbatched :class:`Scene`.
+      params: cost settings and numbers.
+      waypoints: ``K`` (static).
+      active: ``(M,)`` bool, movers that take part (default: all live movers).
+
+    Examples:
+      >>> import jax.numpy as jnp, jaxabc
+      >>> scene = jaxabc.scenes.paper(1)
+      >>> ob = jaxabc.cost.path_objective(scene, waypoints=4)
+      >>> x = jnp.linspace(scene.start, scene.goal, 6)[1:-1].reshape(1, 8)
+      >>> c, seg = ob.full(x)
+      >>> c2, _ = ob.partial(x.at[0, 2].add(1.0), jnp.array([2]), seg)
+      >>> bool(jnp.allclose(c2, ob.full(x.at[0, 2].add(1.0))[0]))
+      True
+    """
+    params = CostParams() if params is None else params
+    k = waypoints
+    corners = sdf_corners(scene.sdf)
+
+    def full(x):
+        poly = polygon(x.reshape(x.shape[0], k, 2), scene)
+        seg, _ = polygon_terms(poly, scene, params, corners, active)  # (S, K + 1)
+        return jnp.sum(seg, -1), seg
+
+    if _uses_movers(scene, params):
+        return PathObjective(full, lambda x, dims, aux: full(x))
+
+    def partial(x, dims, seg):
+        s = x.shape[0]
+        poly = polygon(x.reshape(s, k, 2), scene)
+        v = dims // 2 + 1  # polygon vertex that moved
+        rows = jnp.arange(s)
+        prev, here, nxt = poly[rows, v - 1], poly[rows, v], poly[rows, v + 1]
+        c, _ = segment_terms(jnp.stack([prev, here], 1), jnp.stack([here, nxt], 1), scene,
+                             params, corners)
+        # Select rather than scatter: much cheaper on CPU for these small rows.
+        col = jnp.arange(k + 1)[None, :]
+        seg = jnp.where(col == (v - 1)[:, None], c[:, :1],
+                        jnp.where(col == v[:, None], c[:, 1:], seg))
+        return jnp.sum(seg, -1), seg
+
+    return PathObjective(full, partial)
+
+
 def path_cost(waypoints, scene: Scene, params: CostParams | None = None):
     """Differentiable cost of the path ``start -> waypoints -> goal``.
 
@@ -214,8 +281,14 @@ def path_cost(waypoints, scene: Scene, params: CostParams | None = None):
       >>> bool(jaxabc.path_cost(w, scene) > jnp.linalg.norm(scene.goal - scene.start))
       True
     """
-    poly = polygon(jnp.asarray(waypoints, jnp.result_type(float)), scene)
-    return jnp.sum(polygon_terms(poly, scene, params)[0], -1)
+    w = jnp.asarray(waypoints, jnp.result_type(float))
+    if w.ndim < 2 or w.shape[-1] != 2:
+        raise ValueError(f"waypoints: expected (K, 2) (or (..., K, 2)) interior waypoints, got "
+                         f"shape {w.shape}; reshape flat colony sources with x.reshape(-1, K, 2)")
+    if scene.grid.ndim != 2:
+        raise ValueError(f"scene: expected one scene with a (H, W) grid, got grid shape "
+                         f"{scene.grid.shape}; use jax.vmap for a batch")
+    return jnp.sum(polygon_terms(polygon(w, scene), scene, params)[0], -1)
 
 
 def path_length(path):

@@ -67,7 +67,8 @@ def _lines(path) -> tuple[str, list[str]]:
     """The file's name for messages and its lines without line endings (``\\r`` stripped)."""
     p = Path(os.fspath(path))
     try:
-        text = p.read_text(encoding="utf-8", errors="strict")
+        # utf-8-sig: a byte-order mark that some editors write is not part of line 1.
+        text = p.read_text(encoding="utf-8-sig", errors="strict")
     except UnicodeDecodeError as e:
         raise ValueError(f"{p}: not a text file ({e})") from e
     return str(p), [line.rstrip("\r") for line in text.split("\n")]
@@ -95,7 +96,8 @@ def read_map(path) -> np.ndarray:
     Returns:
       ``(H, W)`` numpy bool array indexed ``grid[row, col]``, True = blocked, row 0 at the top
       (the file's first map row). ``.``, ``G`` and ``S`` are free; ``@``, ``O``, ``T`` and
-      ``W`` are blocked.
+      ``W`` are blocked. A UTF-8 byte-order mark is ignored, and a file that starts with
+      the ``height`` (or ``width``) line, without ``type octile``, is read as an octile map.
 
     Raises:
       ValueError: naming the file and line for a missing or garbled header, a height or width
@@ -113,10 +115,19 @@ def read_map(path) -> np.ndarray:
     name, lines = _lines(path)
     while lines and not lines[-1].strip():  # trailing blank lines / final newline
         lines.pop()
+    # Some map files leave out the 'type octile' line: read them as octile maps.
+    skip = 0
+    if lines and lines[0].split() and lines[0].split()[0].lower() in ("height", "width"):
+        lines = ["type octile"] + lines
+        skip = 1
+
+    def at(i):  # "name, line N" for lines[i], numbered as in the file
+        return f"{name}, line {i + 1 - skip}"
+
     if len(lines) < 4:
         raise ValueError(
             f"{name}: header incomplete: expected 4 lines 'type octile', 'height H', "
-            f"'width W', 'map', found {len(lines)} line(s)")
+            f"'width W', 'map', found {len(lines) - skip} line(s)")
     first = lines[0].split()
     if len(first) != 2 or first[0].lower() != "type":
         raise ValueError(f"{name}, line 1: expected 'type octile', got {lines[0]!r}")
@@ -127,20 +138,20 @@ def read_map(path) -> np.ndarray:
     for i in (1, 2):
         key = lines[i].split()[0].lower() if lines[i].split() else ""
         if key not in ("height", "width") or key in dims:
-            raise ValueError(f"{name}, line {i + 1}: expected 'height H' and 'width W' on lines "
-                             f"2 and 3, got {lines[i]!r}")
-        dims[key] = _header_int(name, f"{name}, line {i + 1}", lines[i], key)
+            raise ValueError(f"{at(i)}: expected 'height H' and 'width W' after the type "
+                             f"line, got {lines[i]!r}")
+        dims[key] = _header_int(name, at(i), lines[i], key)
     if lines[3].strip().lower() != "map":
-        raise ValueError(f"{name}, line 4: expected 'map' before the rows, got {lines[3]!r}")
+        raise ValueError(f"{at(3)}: expected 'map' before the rows, got {lines[3]!r}")
     h, w = dims["height"], dims["width"]
     rows = lines[4:]
     if len(rows) != h:
         raise ValueError(
-            f"{name}, line {5 + min(len(rows), h)}: header says height {h} but the file has "
+            f"{at(4 + min(len(rows), h))}: header says height {h} but the file has "
             f"{len(rows)} map row(s)")
     grid = np.empty((h, w), dtype=bool)
     for r, row in enumerate(rows):
-        lineno = r + 5
+        lineno = r + 5 - skip
         row = row.rstrip()
         if len(row) != w:
             raise ValueError(f"{name}, line {lineno}: map row {r} has {len(row)} characters, "

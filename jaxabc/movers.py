@@ -90,7 +90,12 @@ class Movers(NamedTuple):
 
 
 def _points(p, name="positions"):
-    a = np.asarray(p, np.float32)
+    try:
+        a = np.asarray(p, np.float32)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: expected an (M, 2) array of numbers, got {p!r}") from e
+    if a.size == 0:  # no movers: [] or an empty array
+        a = a.reshape(0, 2)
     if a.ndim == 1 and a.shape == (2,):
         a = a[None]
     if a.ndim != 2 or a.shape[1] != 2:
@@ -101,7 +106,14 @@ def _points(p, name="positions"):
 
 
 def _per(v, m, name):
-    a = np.broadcast_to(np.asarray(v, np.float32), (m,)).copy()
+    try:
+        a = np.asarray(v, np.float32)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: expected a number or {m} numbers, got {v!r}") from e
+    if a.ndim > 1 or (a.ndim == 1 and a.shape[0] != m):
+        raise ValueError(f"{name}: expected a scalar or one value per mover ({m}), got "
+                         f"shape {a.shape}")
+    a = np.broadcast_to(a, (m,)).copy()
     if not np.all(np.isfinite(a)) or np.any(a < 0):
         raise ValueError(f"{name}: must be finite and >= 0, got {v!r}")
     return a

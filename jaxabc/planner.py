@@ -14,12 +14,11 @@ from jaxabc import clearance, colony, currents, gridsearch, movers, smooth
 from jaxabc.cost import (
     OBJECTIVES,
     CostParams,
+    PathObjective,
     path_length,
+    path_objective,
     polygon,
-    polygon_terms,
-    sdf_corners,
     sdf_lookup,
-    segment_terms,
 )
 from jaxabc.scene import Scene
 
@@ -92,6 +91,16 @@ _IABC_ONLY = ("guide", "screen_usv", "screen_line", "mover_weight", "mover_clear
               "mover_horizon")
 
 
+# (field, smallest, largest) of the integer fields: the upper bounds keep sizes in int32
+# index range and memory within reach (a larger colony is a batch of runs, not one colony).
+_INT_FIELDS = (("num_sources", 2, 1 << 16), ("waypoints", 1, 4096),
+               ("iterations", 1, 10**8), ("limit", 0, 2**31 - 1), ("bspline_order", 2, 16),
+               ("smooth_samples", 1, 1024), ("penalty_samples", 1, 1024),
+               ("smooth_rounds", 0, 64))
+# Cost samples per colony phase, S (K + 1) samples: about 2 GiB of float32 intermediates.
+_MAX_WORK = 1 << 27
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
     """Planner settings: a frozen, hashable dataclass, the front door to :func:`solve`.
@@ -161,29 +170,38 @@ class Config:
     mover_horizon: float = _P.mover_horizon
 
     def __post_init__(self):
-        def pos_int(name, lo=1):
+        def setf(name, v):  # frozen: normalise numpy scalars to Python numbers (hash, repr)
+            object.__setattr__(self, name, v)
+
+        def pos_int(name, lo=1, hi=None):
             v = getattr(self, name)
+            if isinstance(v, np.integer):
+                v = int(v)
+                setf(name, v)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 raise ValueError(f"Config.{name}: expected an integer >= {lo}, got {v!r}")
+            if hi is not None and v > hi:
+                raise ValueError(f"Config.{name}: {v} is more than the supported {hi}")
 
-        pos_int("num_sources", 2)
-        pos_int("waypoints", 1)
-        pos_int("iterations", 1)
-        pos_int("bspline_order", 2)
-        pos_int("smooth_samples", 1)
-        pos_int("penalty_samples", 1)
-        pos_int("smooth_rounds", 0)
-        if self.limit is not None:
-            pos_int("limit", 0)
-        if self.smooth not in smooth.MODES:
-            raise ValueError(f"Config.smooth: {self.smooth!r} is not one of {smooth.MODES}")
-        if self.init not in INITS:
-            raise ValueError(f"Config.init: {self.init!r} is not one of {INITS}")
-        if self.variant not in VARIANTS:
-            raise ValueError(f"Config.variant: {self.variant!r} is not one of {VARIANTS}")
-        if self.objective not in OBJECTIVES:
-            raise ValueError(f"Config.objective: {self.objective!r} is not one of {OBJECTIVES}")
-        if not (isinstance(self.max_crab, (int, float)) and 0 < self.max_crab < math.pi / 2):
+        for name, lo, hi in _INT_FIELDS:
+            if name != "limit" or self.limit is not None:
+                pos_int(name, lo, hi)
+        for name in NUMBERS:
+            v = getattr(self, name)
+            if name == "limit":
+                continue
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.number)):
+                raise TypeError(f"Config.{name}: expected a number, got {v!r} "
+                                f"({type(v).__name__})")
+            if isinstance(v, np.complexfloating):
+                raise TypeError(f"Config.{name}: expected a real number, got {v!r}")
+            setf(name, float(v))
+        for name, choices in (("smooth", smooth.MODES), ("init", INITS),
+                              ("variant", VARIANTS), ("objective", OBJECTIVES)):
+            v = getattr(self, name)
+            if not isinstance(v, str) or v not in choices:
+                raise ValueError(f"Config.{name}: {v!r} is not one of {choices}")
+        if not 0 < self.max_crab < math.pi / 2:
             raise ValueError(f"Config.max_crab: must be in (0, pi/2) radians, got "
                              f"{self.max_crab!r}")
         if not 0.0 <= self.smooth_spread <= 0.5:
@@ -192,8 +210,15 @@ class Config:
         for name in ("penalty_weight", "penalty_buffer", "init_noise", "guide", "screen_usv",
                      "screen_line", "mover_weight", "mover_clearance", "mover_horizon"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"Config.{name}: expected a finite number >= 0, got {v!r}")
+        sizes = (self.num_sources, self.waypoints, self.penalty_samples)
+        work = sizes[0] * (sizes[1] + 1) * sizes[2] if all(
+            isinstance(v, int) for v in sizes) else 0
+        if work > _MAX_WORK:
+            raise ValueError(f"Config: num_sources * (waypoints + 1) * penalty_samples = "
+                             f"{work} cost samples per colony phase is more than the supported "
+                             f"{_MAX_WORK}; lower num_sources, waypoints or penalty_samples")
         if not self.improved:
             for name in _IABC_ONLY:
                 if getattr(self, name) != getattr(_P, name):
@@ -263,7 +288,8 @@ class Result(NamedTuple):
     length: jax.Array  # () length of `path`
     feasible: jax.Array  # () bool: `path` certified to keep `margin` from every blocked cell
     clearance: jax.Array  # () certified lower bound on the clearance of `path` (capped 1.5)
-    cost: jax.Array  # () colony cost of `waypoints` (length + obstacle penalty)
+    cost: jax.Array  # () colony cost of `waypoints`: the objective (length, time or energy)
+    #                   plus the penalties of the config (obstacles; iabc: current, movers)
     history: jax.Array  # (iterations,) best cost after each iteration
     evaluations: jax.Array  # () int32, cost evaluations the colony counted
     grid_length: jax.Array  # () 8-connected grid route length cell-to-cell (inf: unreachable)
@@ -280,44 +306,16 @@ def _active_movers(scene: Scene, p: Params):
 
 
 def _path_objective(scene: Scene, cfg: Config, p: Params,
-                    still: bool = False) -> colony.Objective:
-    """Path cost with incremental re-evaluation: moving waypoint j changes two segments.
-
-    With time-parameterised mover penalties a move shifts the timing of every later segment,
-    so that case re-evaluates the whole polygon. ``still``: the current is known to be zero
-    everywhere, so the length objective needs no current correction (it would add exactly 0).
-    """
+                    still: bool = False) -> PathObjective:
+    """The incremental path objective with the config's cost. ``still``: the current is
+    known to be zero everywhere, so the length objective needs no current correction (it
+    would add exactly 0)."""
     params = _cost_params(cfg, p)
     if still and params.objective == "length":
         params = params._replace(currents=False)
-    k = cfg.waypoints
-    corners = sdf_corners(scene.sdf)
     timed = params.movers and scene.movers.pos.shape[0] > 0
     active = _active_movers(scene, p) if timed else None
-
-    def full(x):
-        poly = polygon(x.reshape(x.shape[0], k, 2), scene)
-        seg, _ = polygon_terms(poly, scene, params, corners, active)  # (S, K + 1)
-        return jnp.sum(seg, -1), seg
-
-    if timed:
-        return colony.Objective(full, lambda x, dims, aux: full(x))
-
-    def partial(x, dims, seg):
-        s = x.shape[0]
-        poly = polygon(x.reshape(s, k, 2), scene)
-        v = dims // 2 + 1  # polygon vertex that moved
-        rows = jnp.arange(s)
-        prev, here, nxt = poly[rows, v - 1], poly[rows, v], poly[rows, v + 1]
-        c, _ = segment_terms(jnp.stack([prev, here], 1), jnp.stack([here, nxt], 1), scene,
-                             params, corners)
-        # Select rather than scatter: much cheaper on CPU for these small rows.
-        col = jnp.arange(k + 1)[None, :]
-        seg = jnp.where(col == (v - 1)[:, None], c[:, :1],
-                        jnp.where(col == v[:, None], c[:, 1:], seg))
-        return jnp.sum(seg, -1), seg
-
-    return colony.Objective(full, partial)
+    return path_objective(scene, params, waypoints=cfg.waypoints, active=active)
 
 
 def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper):
@@ -345,7 +343,7 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper):
     return jnp.clip(x0, lower, upper), glen, jnp.clip(base.reshape(-1), lower, upper)
 
 
-def _certify_points(shape) -> int:
+def certify_points(shape) -> int:
     """Points added for certification: pieces stay <= 1 cell for paths up to 3 (H + W) long;
     longer paths are reported infeasible (conservatively) rather than checked less densely."""
     return 3 * (shape[0] + shape[1])
@@ -364,16 +362,20 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False) -> Re
     objective = _path_objective(scene, cfg, p, still)
     k_init, k_run = jax.random.split(key)
     x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi)
-    state = colony.init(k_init, objective, lo, hi, cfg.num_sources, x0=x0)
     sampler = None
     if cfg.improved:
         # iabc scouts search around the best source instead of the whole box.
-        def sampler(key, st):
+        def sampler(key, st, _):
             return st.best_x + p.init_noise * jax.random.normal(key, st.best_x.shape)
 
-    moves = colony.Moves(group=2, guide=p.guide) if cfg.improved else colony.Moves()
-    state, history = colony.run(state, k_run, objective, lo, hi, iterations=cfg.iterations,
-                                limit=p.limit, sampler=sampler, moves=moves)
+    strategy = colony.ABC(num_sources=cfg.num_sources, num_dims=2 * k,
+                          group=2 if cfg.improved else 1, guided=cfg.improved,
+                          sampler=sampler)
+    cp = colony.ABCParams(lo, hi, p.limit, p.guide)
+    c0, aux0 = objective.full(x0)
+    state = strategy.init(k_init, c0, x0, cp, aux=aux0)
+    state, history = colony.optimize(strategy, objective, state, k_run, cp,
+                                     iterations=cfg.iterations)
 
     # Of the CERTIFY cheapest sources (the best ever seen among them) and the initial seed,
     # take the cheapest whose polygon is certified clear; if none is, the cheapest, which
@@ -384,9 +386,9 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False) -> Re
     top = jnp.argsort(costs)[:CERTIFY]
     seed_cost = objective.full(seed[None])[0]
     cand = jnp.concatenate([cand[top], seed[None]], 0)
-    costs = jnp.concatenate([costs[top], colony._clean(seed_cost)], 0)
+    costs = jnp.concatenate([costs[top], colony.clean(seed_cost)], 0)
     polys = polygon(cand.reshape(-1, k, 2), scene)
-    extra = _certify_points(scene.shape)
+    extra = certify_points(scene.shape)
     poly_clear = clearance.certify(polys, padded, h, w, extra)
     sailable = jax.vmap(lambda q: jnp.isfinite(currents.travel_time(
         q, scene, max_crab=p.max_crab, extra=extra)))(polys)
@@ -395,15 +397,23 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False) -> Re
     pick = jnp.where(jnp.any(ok), pick, jnp.argmin(costs))
     poly = polys[pick]
 
+    cost = costs[pick]
     path, _ = smooth.safe_smooth(
         poly, padded, h, w, scene.margin, cfg.smooth, spread=p.smooth_spread,
         rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)
+    # Start == goal: the path stays put (length exactly 0), all waypoints at the start.
+    same = jnp.all(scene.start == scene.goal)
+    still_x = jnp.tile(scene.start, k).astype(cand.dtype)
+    poly = jnp.where(same, polygon(still_x.reshape(k, 2), scene), poly)
+    path = jnp.where(same, jnp.broadcast_to(scene.start, path.shape).astype(path.dtype), path)
+    cost = jnp.where(same, colony.clean(objective.full(still_x[None])[0][0]), cost)
     clear = clearance.certify(path, padded, h, w, extra)
     ttime = currents.travel_time(path, scene, max_crab=p.max_crab, extra=extra)
+    ttime = jnp.where(same, 0.0, ttime)
     feasible = _certified(clear, scene.margin) & jnp.isfinite(ttime)
     return Result(
         waypoints=poly, path=path, length=path_length(path), feasible=feasible,
-        clearance=clear, cost=costs[pick], history=history,
+        clearance=clear, cost=cost, history=history,
         evaluations=state.evaluations, grid_length=glen, travel_time=ttime,
     )
 

@@ -114,11 +114,15 @@ def _validate_current(current, shape) -> np.ndarray:
         return np.zeros((h, w, 2), np.float32)
     if isinstance(current, Field):
         return current.on_grid(shape)
-    if isinstance(current, (tuple, list)) and len(current) == 2:
-        u, v = (np.asarray(c, np.float32) for c in current)
-        arr = np.stack([u, v], -1) if u.shape == v.shape else None
-    else:
-        arr = np.asarray(current, np.float32)
+    try:
+        if isinstance(current, (tuple, list)) and len(current) == 2:
+            u, v = (np.asarray(c, np.float32) for c in current)
+            arr = np.stack([u, v], -1) if u.shape == v.shape else None
+        else:
+            arr = np.asarray(current, np.float32)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"current: expected a currents.Field, a (u, v) pair of {(h, w)} "
+                         f"arrays or an {(h, w, 2)} array of numbers, got {current!r}") from e
     if arr is None or arr.shape != (h, w, 2):
         raise ValueError(f"current: expected a currents.Field, a (u, v) pair of {(h, w)} "
                          f"arrays or an {(h, w, 2)} array, got {getattr(arr, 'shape', None)}")
@@ -161,7 +165,7 @@ def _validate_grid(grid) -> np.ndarray:
     if g.size == 0:
         raise ValueError(f"grid: the map is empty (shape {g.shape}); give it at least one cell")
     if g.dtype != bool:
-        if not np.issubdtype(g.dtype, np.number):
+        if not (np.issubdtype(g.dtype, np.integer) or np.issubdtype(g.dtype, np.floating)):
             raise ValueError(f"grid: expected bool or 0/1 numbers, got dtype {g.dtype}")
         if not np.all(np.isfinite(g)):
             raise ValueError("grid: contains NaN or inf; use True/1 for blocked, False/0 for free")
@@ -172,6 +176,8 @@ def _validate_grid(grid) -> np.ndarray:
 
 
 def _validate_margin(margin) -> float:
+    if isinstance(margin, (bool, np.bool_, str, bytes)):
+        raise ValueError(f"margin: expected a number of cells, got {margin!r}")
     try:
         m = float(margin)
     except (TypeError, ValueError) as e:

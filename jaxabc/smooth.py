@@ -188,8 +188,9 @@ def safe_smooth(poly, padded, height: int, width: int, margin, mode: str, *,
     own = jnp.asarray(owners(k, mode, order=order, samples=samples))
 
     def check(path):
-        # The cheap Lipschitz bound is conservative: a piece it passes is certainly clear,
-        # so the exact certification of the final path never rejects what passed here.
+        # The cheap Lipschitz bound is conservative: a piece it passes is clear. The planner
+        # still certifies the final path itself (which can fail, e.g. for a path too long
+        # for the certification's point budget, and is then reported infeasible).
         return clearance.lipschitz_clearance(path, padded, height, width) < margin
 
     for r in range(rounds):

@@ -374,3 +374,95 @@ def test_minimize_traces_once(key):
     c = go(jax.random.key(2))
     assert np.isfinite([float(a), float(b), float(c)]).all()
     assert len({float(a), float(b), float(c)}) > 1  # different keys, different runs
+
+
+# --------------------------------------------------------------------------------------------
+# The ask/tell strategy
+# --------------------------------------------------------------------------------------------
+
+
+ES = colony.ABC(num_sources=S, num_dims=D)
+
+
+@jax.jit
+def _es_round(key, state, params):
+    ask = ES.ask(key, state, params)
+    fit = colony.evaluate(sphere, ask, state)
+    return ask, fit, ES.tell(ask, fit, state, params)
+
+
+def _es_state(key, limit=10_000):
+    params = ES.default_params(LO, HI, limit=limit)
+    x0 = ES.initial(key, params)
+    return ES.init(key, sphere(x0), x0, params), params
+
+
+def test_strategy_employed_round_is_greedy_per_source(key):
+    st, params = _es_state(key)
+    ask, fit, new = _np(_es_round(jax.random.fold_in(key, 1), st, params))
+    st = _np(st)
+    assert int(st.phase) == 0 and int(new.phase) == 1
+    np.testing.assert_array_equal(ask.parent, np.arange(S))  # one move per source
+    # Each candidate differs from its parent in exactly one coordinate, inside the bounds.
+    diff = ask.x != st.sources[ask.parent]
+    assert np.all(diff.sum(1) <= 1) and np.all(diff[np.arange(S), ask.dims] | ~diff.any(1))
+    c = np.sum((ask.x.astype(np.float64) - 1.0) ** 2, -1)
+    better = c < st.costs
+    np.testing.assert_allclose(new.costs, np.where(better, c, st.costs), rtol=1e-6)
+    np.testing.assert_array_equal(new.trials, np.where(better, 0, st.trials + 1))
+    assert int(new.evaluations) == int(st.evaluations) + S  # no scout after employed
+    assert float(new.best_cost) == pytest.approx(min(st.best_cost, new.costs.min()))
+
+
+def test_strategy_onlooker_round_and_scout(key):
+    st, params = _es_state(key, limit=0)
+    st = st._replace(phase=jnp.asarray(1, jnp.int32), trials=jnp.arange(S, dtype=jnp.int32))
+    ask, fit, new = _np(_es_round(jax.random.fold_in(key, 2), st, params))
+    st = _np(st)
+    c = np.sum((ask.x.astype(np.float64) - 1.0) ** 2, -1)
+    best = np.full(S, np.inf)
+    tries = np.zeros(S, int)
+    for b in range(S):  # sequential reference of the per-source selection
+        best[ask.parent[b]] = min(best[ask.parent[b]], c[b])
+        tries[ask.parent[b]] += 1
+    better = best < st.costs
+    trials = np.where(better, 0, st.trials + tries)
+    costs = np.where(better, best, st.costs)
+    i = int(np.argmax(trials))  # the scout (limit 0) replaces the most-tried source
+    assert trials[i] > 0
+    np.testing.assert_array_equal(new.sources[i], ask.scout)
+    assert new.trials[i] == 0
+    keep = np.arange(S) != i
+    np.testing.assert_allclose(new.costs[keep], costs[keep], rtol=1e-6)
+    np.testing.assert_array_equal(new.trials[keep], trials[keep])
+    assert int(new.evaluations) == int(st.evaluations) + S + 1
+    assert int(new.phase) == 0
+
+
+def test_strategy_optimize_sphere_and_counts(key):
+    es = colony.ABC(num_sources=16, num_dims=3, group=1, guided=True)
+    params = es.default_params(-5 * jnp.ones(3), 5 * jnp.ones(3))
+
+    @jax.jit
+    def go(k):
+        x0 = es.initial(k, params)
+        st = es.init(k, sphere(x0), x0, params)
+        return colony.optimize(es, sphere, st, jax.random.fold_in(k, 1), params,
+                               iterations=150)
+
+    st, hist = go(key)
+    assert float(st.best_cost) < 1e-3
+    assert np.all(np.diff(np.asarray(hist)) <= 0)
+    n = int(st.evaluations) - 16 - 150 * 2 * 16  # scouts: at most one per iteration
+    assert 0 <= n <= 150
+    np.testing.assert_allclose(float(sphere(st.best_x[None])[0]), float(st.best_cost),
+                               rtol=1e-5)
+
+
+def test_strategy_validates():
+    with pytest.raises(ValueError, match="ABC.num_sources"):
+        colony.ABC(num_sources=1, num_dims=2)
+    with pytest.raises(ValueError, match="ABC.group"):
+        colony.ABC(num_sources=4, num_dims=3, group=2)
+    with pytest.raises(ValueError, match="lower/upper"):
+        ES.default_params(LO[:2], HI[:2])

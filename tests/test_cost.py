@@ -168,3 +168,28 @@ def test_sdf_lookup_is_bilinear_between_lattice_points(tiny_scene):
     clear = ref.point_clearance(np.asarray(tiny_scene.grid), pts)
     free = clear > 0.3
     assert np.all(np.abs(got[free] - np.minimum(clear[free], 2.0)) < 0.5 / SDF_RES)
+
+
+@pytest.mark.parametrize("objective", ["length", "time"])
+def test_path_objective_partial_equals_full(objective):
+    scene = jaxabc.scenes.paper(2)
+    k = 5
+    params = CostParams(objective=objective, currents=objective != "length")
+    ob = jaxabc.cost.path_objective(scene, params, waypoints=k)
+    rng = np.random.default_rng(3)
+    x = jnp.asarray(rng.uniform(1, 19, (6, 2 * k)), jnp.float32)
+    c, seg = ob.full(x)
+    np.testing.assert_allclose(c, path_cost(x.reshape(6, k, 2), scene, params), rtol=1e-5)
+    dims = jnp.asarray(rng.integers(0, 2 * k, 6) // 2 * 2, jnp.int32)
+    moved = x.at[jnp.arange(6), dims].add(0.7).at[jnp.arange(6), dims + 1].add(-0.4)
+    c2, seg2 = ob.partial(moved, dims, seg)
+    want_c, want_seg = ob.full(moved)
+    np.testing.assert_allclose(c2, want_c, rtol=1e-5)
+    np.testing.assert_allclose(seg2, want_seg, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("shape", [(8,), (4, 3), (2, 4, 1)])
+def test_path_cost_names_bad_waypoint_shapes(shape):
+    scene = jaxabc.scenes.paper(1)
+    with pytest.raises(ValueError, match=r"waypoints: expected \(K, 2\)"):
+        path_cost(jnp.ones(shape), scene)

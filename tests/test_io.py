@@ -239,3 +239,15 @@ def test_real_arena_border_and_first_row(movingai):
     assert s.start_cell == (26, 19) and s.goal_cell == (29, 19)
     assert s.start == (19.5, 49 - 26 - 0.5) and s.goal == (19.5, 49 - 29 - 0.5)
     assert s.optimal_length == pytest.approx(3.0)
+
+
+def test_read_map_byte_order_mark_and_missing_type_line(tmp_path):
+    want = jio.read_map(_write(tmp_path, "plain.map", TINY_MAP))
+    bom = tmp_path / "bom.map"
+    bom.write_bytes(b"\xef\xbb\xbf" + TINY_MAP.encode())
+    np.testing.assert_array_equal(jio.read_map(bom), want)
+    no_type = TINY_MAP.replace("type octile\n", "")
+    np.testing.assert_array_equal(jio.read_map(_write(tmp_path, "nt.map", no_type)), want)
+    # Line numbers in messages follow the file as written (the map's first row is line 4).
+    with _raises_at(tmp_path / "nt2.map", 4, "map row 0 has 4 characters"):
+        jio.read_map(_write(tmp_path, "nt2.map", no_type.replace(".@.GT", ".@.G")))

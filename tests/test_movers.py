@@ -364,3 +364,17 @@ def test_paper_movers(i, count):
     assert line.max() < 3.0  # near the start-goal diagonal
     assert np.linalg.norm(mv.pos - s, axis=1).min() > 4
     assert np.linalg.norm(mv.pos - t, axis=1).min() > 4
+
+
+def test_random_walk_radius_per_mover_and_empty_lists():
+    with pytest.raises(ValueError, match="radius: expected a scalar or one value per mover"):
+        Movers.random_walk([(1.0, 1.0), (2.0, 2.0)], radius=[0.3, 0.3, 0.3])
+    with pytest.raises(ValueError, match="step"):
+        Movers.random_walk([(1.0, 1.0)], step="fast")
+    mv = Movers.random_walk([(1.0, 1.0), (2.0, 2.0)], radius=[0.2, 0.4])
+    np.testing.assert_allclose(mv.radius, [0.2, 0.4])
+    for empty in (Movers.random_walk([]), Movers.constant_velocity([], [])):
+        assert empty.pos.shape == (0, 2) and empty.count == 0
+    g = np.zeros((6, 6), bool)
+    s = jaxabc.Scene.from_grid(g, (0.5, 0.5), (5.5, 5.5), movers=Movers.random_walk([]))
+    assert s.movers.pos.shape == (0, 2)

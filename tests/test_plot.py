@@ -78,3 +78,15 @@ def test_plot_rollout_draws_the_executed_track(tmp_path):
         assert (tmp_path / "rollout.png").stat().st_size > 1000
     finally:
         plt.close(ax.figure)
+
+
+def test_plot_is_an_attribute_without_importing_matplotlib_at_import():
+    import subprocess
+    import sys
+
+    code = ("import sys, jaxabc; a = 'matplotlib' in sys.modules; p = jaxabc.plot; "
+            "print(a, p.__name__, callable(p.plot))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "jaxabc.plot", "True"]

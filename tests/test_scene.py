@@ -302,3 +302,17 @@ def test_pad_scene_stacks_with_bigger(tiny_scene):
                                ref.point_clearance(np.asarray(tiny_scene.grid), pts))
     b = jaxabc.stack_scenes([padded, big])
     assert b.grid.shape == (2, 20, 20)
+
+
+@pytest.mark.parametrize("margin", [True, "0.1", b"0.1"])
+def test_margin_must_be_a_number(margin):
+    with pytest.raises(ValueError, match="margin: expected a number"):
+        Scene.from_grid(G, OK_START, OK_GOAL, margin=margin)
+
+
+def test_complex_grid_and_text_current_are_rejected():
+    with pytest.raises(ValueError, match="grid: expected bool or 0/1 numbers"):
+        Scene.from_grid(G.astype(complex), OK_START, OK_GOAL)
+    for bad in ("E", ("E", "N"), object()):
+        with pytest.raises(ValueError, match="current: expected"):
+            Scene.from_grid(G, OK_START, OK_GOAL, current=bad)

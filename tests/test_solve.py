@@ -363,6 +363,98 @@ def test_solve_rejects_non_scene(small_cfg, tiny_scene):
         jaxabc.solve_batch(np.zeros((2, 8, 8), bool), config=small_cfg)
 
 
+def test_config_accepts_numpy_scalars():
+    a = jaxabc.Config(iterations=np.int64(5), num_sources=np.int32(8),
+                      penalty_weight=np.float32(3.0), limit=np.int16(4))
+    b = jaxabc.Config(iterations=5, num_sources=8, penalty_weight=3.0, limit=4)
+    assert a == b and hash(a) == hash(b) and type(a.iterations) is int
+    assert a.abandon_limit == 4
+
+
+@pytest.mark.parametrize("field, value, error, match", [
+    ("iterations", 10**12, ValueError, "more than the supported"),
+    ("waypoints", 10**6, ValueError, "more than the supported"),
+    ("num_sources", 10**7, ValueError, "more than the supported"),
+    ("smooth_spread", "0.2", TypeError, "expected a number"),
+    ("penalty_weight", None, TypeError, "expected a number"),
+    ("init_noise", True, TypeError, "expected a number"),
+    ("max_crab", 1j, TypeError, "expected a number"),
+    ("smooth", 3, ValueError, "is not one of"),
+])
+def test_config_names_the_field(field, value, error, match):
+    with pytest.raises(error, match=rf"Config\.{field}: .*{match}"):
+        jaxabc.Config(**{field: value})
+
+
+def test_config_rejects_oversized_colony_and_iabc_options_under_abc():
+    with pytest.raises(ValueError, match="num_sources \\* \\(waypoints \\+ 1\\)"):
+        jaxabc.Config(num_sources=4096, waypoints=4096)
+    with pytest.raises(ValueError, match="Config.guide: applies to variant='iabc' only"):
+        jaxabc.Config(guide=2.0)
+    with pytest.raises(ValueError, match="Config.mover_weight"):
+        jaxabc.Config(variant="iabc", mover_weight=3.0).replace(variant="abc")
+    assert jaxabc.Config(variant="iabc", guide=2.0).params.guide == 2.0
+
+
+def test_params_are_the_config_numbers():
+    cfg = jaxabc.Config(penalty_weight=7.0, limit=5, smooth_spread=0.25)
+    p = cfg.params
+    assert isinstance(p, jaxabc.Params) and p._fields == jaxabc.planner.NUMBERS
+    assert float(p.penalty_weight) == 7.0 and int(p.limit) == 5
+    assert float(p.smooth_spread) == 0.25 and p.limit.dtype == jnp.int32
+    # One source of defaults: Config, Params and CostParams agree.
+    d, c = jaxabc.Config(), jaxabc.CostParams()
+    for name in jaxabc.planner.NUMBERS[:-1]:
+        assert getattr(d, name) == getattr(jaxabc.Params(), name), name
+    assert (d.penalty_weight, d.penalty_buffer, d.penalty_samples, d.max_crab) == (
+        c.weight, c.buffer, c.samples, c.max_crab)
+    assert cfg.structure == jaxabc.Config() and hash(cfg.structure) == hash(jaxabc.Config())
+    with pytest.raises(ValueError, match="Params.sweep: unknown"):
+        p.sweep(weight=jnp.ones(3))
+    with pytest.raises(ValueError, match="Params.sweep: expected 1-D arrays of one length"):
+        p.sweep(penalty_weight=jnp.ones(3), guide=jnp.ones(2))
+
+
+def test_solve_names_bad_keys_and_params(tiny_scene, small_cfg):
+    stacked = jaxabc.stack_scenes([tiny_scene, tiny_scene])
+    with pytest.raises(TypeError, match=r"key: expected a JAX PRNG key such as jax.random.key"):
+        jaxabc.solve(tiny_scene, key=0, config=small_cfg)
+    with pytest.raises(TypeError, match="key: expected a JAX PRNG key"):
+        jaxabc.solve(tiny_scene, key=np.zeros(2, np.float32), config=small_cfg)
+    with pytest.raises(ValueError, match="key: expected one key"):
+        jaxabc.solve(tiny_scene, key=jax.random.split(jax.random.key(0), 2), config=small_cfg)
+    with pytest.raises(TypeError, match="keys: got a Config"):
+        jaxabc.solve_batch(stacked, small_cfg)
+    with pytest.raises(TypeError, match="config: expected a jaxabc.Config"):
+        jaxabc.solve_batch(stacked, config={"iterations": 3})
+    with pytest.raises(ValueError, match=r"keys: expected 2 keys, jax.random.split"):
+        jaxabc.solve_batch(stacked, jax.random.split(jax.random.key(0), 3), small_cfg)
+    with pytest.raises(ValueError, match="keys: expected 2 keys"):
+        jaxabc.solve_batch(stacked, jax.random.key(0), small_cfg)
+    with pytest.raises(ValueError, match="keys: expected 2 keys"):
+        jaxabc.solve_batch(stacked, jax.random.PRNGKey(0), small_cfg)
+    with pytest.raises(TypeError, match="params: expected a jaxabc.Params"):
+        jaxabc.solve(tiny_scene, config=small_cfg, params={"penalty_weight": 1.0})
+    with pytest.raises(ValueError, match="params.penalty_weight: expected a scalar"):
+        jaxabc.solve(tiny_scene, config=small_cfg,
+                     params=small_cfg.params.sweep(penalty_weight=jnp.ones(3)))
+    with pytest.raises(TypeError, match="params.guide"):
+        jaxabc.solve(tiny_scene, config=small_cfg, params=small_cfg.params._replace(guide="x"))
+
+
+def test_start_equal_goal_and_empty_mover_list(tiny_scene):
+    """start == goal is a valid problem: length 0, every waypoint at the start."""
+    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none")
+    g = np.asarray(tiny_scene.grid)
+    scene = jaxabc.Scene.from_grid(g, start=(0.5, 7.5), goal=(0.5, 7.5), margin=0.1,
+                                   movers=jaxabc.Movers.random_walk([]))
+    r = _np(jaxabc.solve(scene, key=jax.random.key(4), config=cfg))
+    assert float(r.length) == 0.0 and float(r.travel_time) == 0.0 and bool(r.feasible)
+    np.testing.assert_array_equal(r.path, np.broadcast_to([0.5, 7.5], r.path.shape))
+    np.testing.assert_array_equal(r.waypoints, np.broadcast_to([0.5, 7.5], (4, 2)))
+    assert float(r.cost) < 1e-4
+
+
 def test_solve_rejects_batched_scene(tiny_scene, small_cfg):
     batched = jaxabc.stack_scenes([tiny_scene, tiny_scene])
     with pytest.raises(ValueError, match="scene"):
