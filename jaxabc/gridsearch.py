@@ -1,8 +1,18 @@
 """Jittable 8-connected grid search, used to seed the colony with a route through corridors.
 
-The distance field is computed by synchronous Bellman-Ford relaxation (a ``while_loop`` that
-stops when nothing changes), which vectorises over scenes; diagonal moves may not cut the
-corner of a blocked cell (the MovingAI convention).
+The distance field is computed by directional Gauss-Seidel sweeps (fast sweeping): one pass
+relaxes the rows from north to south, then south to north, then the columns from west to east
+and east to west, each row (column) from its already updated neighbour row (column) with the
+vertical and the two diagonal moves. A ``while_loop`` repeats passes until nothing changes. A
+pass settles every stretch of the route that is monotone in rows or in columns, so a route
+needs about one pass per change of general heading (5-8 on 256x256 city and maze maps), not
+one whole-grid sweep per step as synchronous Bellman-Ford does. Each pass is ``O(H W)`` work,
+and everything vectorises over scenes. Diagonal moves may not cut the corner of a blocked cell
+(the MovingAI convention).
+
+The field is exact: every value is the length of a route, each relaxation is monotone, and a
+fixed point of the relaxation is the shortest-route length, computed by the same float
+additions along the route as Bellman-Ford would (so the two agree bit for bit).
 """
 
 from __future__ import annotations
@@ -38,6 +48,41 @@ def _move_ok(free):
     return jnp.stack(oks)
 
 
+_SQRT2 = math.sqrt(2.0)
+
+
+def _row_costs(free):
+    """Costs of the moves from each cell to the row above: ``(vertical, up-left, up-right)``,
+    each ``(H, W)`` float32, ``inf`` where the move is not allowed (no corner cutting)."""
+    h, w = free.shape
+    up = jnp.concatenate([jnp.zeros((1, w), bool), free[:-1]], 0)  # free[r - 1, c]
+    f = jnp.pad(free, ((0, 0), (1, 1)))
+    u = jnp.pad(up, ((0, 0), (1, 1)))
+    vert = free & up
+    left = vert & u[:, :-2] & f[:, :-2]
+    right = vert & u[:, 2:] & f[:, 2:]
+
+    def cost(ok, step):
+        return jnp.where(ok, jnp.float32(step), jnp.float32(jnp.inf))
+
+    return cost(vert, 1.0), cost(left, _SQRT2), cost(right, _SQRT2)
+
+
+def _sweep_down(d, costs):
+    """One north-to-south Gauss-Seidel sweep: row ``r`` relaxed from the updated row ``r-1``."""
+    cv, cl, cr = costs
+    w = d.shape[1]
+
+    def body(prev, x):  # prev: the row above, padded with inf on both sides
+        row, a, b, c = x
+        new = jnp.minimum(jnp.minimum(row, prev[1:-1] + a),
+                          jnp.minimum(prev[:-2] + b, prev[2:] + c))
+        return jnp.pad(new, 1, constant_values=jnp.inf), new
+
+    _, out = jax.lax.scan(body, jnp.full((w + 2,), jnp.inf, d.dtype), (d, cv, cl, cr))
+    return out
+
+
 def distance_field(grid, goal_rc):
     """8-connected, no-corner-cutting distance from every cell to ``goal_rc``.
 
@@ -47,31 +92,36 @@ def distance_field(grid, goal_rc):
 
     Returns:
       ``(H, W)`` float32 path lengths in cells (``inf`` where unreachable or blocked).
+
+    Examples:
+      >>> import numpy as np
+      >>> g = np.zeros((3, 4), bool); g[1, 1:3] = True
+      >>> d = distance_field(g, (0, 0))
+      >>> [float(x) for x in d[2]]  # no corner cutting round the wall
+      [2.0, 3.0, 4.0, 5.0]
     """
+    grid = jnp.asarray(grid, bool)
     h, w = grid.shape
     free = ~grid
-    ok = _move_ok(free)
-    steps = jnp.array([math.hypot(dr, dc) for dr, dc in _MOVES], jnp.float32)
     d0 = jnp.full((h, w), jnp.inf, jnp.float32).at[goal_rc].set(0.0)
     d0 = jnp.where(free, d0, jnp.inf)
+    # Move costs for the four sweep orientations, computed once (loop invariant).
+    down, up = _row_costs(free), _row_costs(free[::-1])
+    east, west = _row_costs(free.T), _row_costs(free.T[::-1])
 
-    def relax(d):
-        dp = jnp.pad(d, 1, constant_values=jnp.inf)
-        best = d
-        for m, (dr, dc) in enumerate(_MOVES):
-            nb = dp[1 + dr:1 + dr + h, 1 + dc:1 + dc + w]
-            best = jnp.minimum(best, jnp.where(ok[m], nb + steps[m], jnp.inf))
-        return best
-
-    def cond(c):
-        return c[1]
+    def one_pass(d):
+        d = _sweep_down(d, down)
+        d = _sweep_down(d[::-1], up)[::-1]
+        t = _sweep_down(d.T, east)
+        t = _sweep_down(t[::-1], west)[::-1]
+        return t.T
 
     def body(c):
         d, _ = c
-        n = relax(d)
+        n = one_pass(d)
         return n, jnp.any(n < d)
 
-    d, _ = jax.lax.while_loop(cond, body, (d0, jnp.asarray(True)))
+    d, _ = jax.lax.while_loop(lambda c: c[1], body, (d0, jnp.asarray(True)))
     return d
 
 

@@ -147,6 +147,40 @@ def octile_dijkstra(grid, start_rc, goal_rc):
     return math.inf
 
 
+def octile_distances(grid, goal_rc):
+    """Octile distance from every cell to ``goal_rc`` (one Dijkstra from the goal).
+
+    Same moves and costs as :func:`octile_dijkstra` (the move rules are symmetric).
+
+    Returns:
+        ``(H, W)`` float64 array, ``inf`` where blocked or unreachable.
+    """
+    grid = _check_grid(grid)
+    h, w = grid.shape
+    dist = np.full((h, w), math.inf)
+    goal = (int(goal_rc[0]), int(goal_rc[1]))
+    if grid[goal]:
+        return dist
+    moves = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
+    dist[goal] = 0.0
+    heap = [(0.0, goal)]
+    while heap:
+        d, (r, c) = heapq.heappop(heap)
+        if d > dist[r, c]:
+            continue
+        for dr, dc in moves:
+            nr, nc = r + dr, c + dc
+            if not (0 <= nr < h and 0 <= nc < w) or grid[nr, nc]:
+                continue
+            if dr and dc and (grid[r + dr, c] or grid[r, c + dc]):
+                continue
+            nd = d + (SQRT2 if dr and dc else 1.0)
+            if nd < dist[nr, nc]:
+                dist[nr, nc] = nd
+                heapq.heappush(heap, (nd, (nr, nc)))
+    return dist
+
+
 # --------------------------------------------------------------------------------------------
 # Segment / box geometry (vectorised)
 # --------------------------------------------------------------------------------------------

@@ -407,3 +407,37 @@ def test_distance_field_and_route_match_octile_dijkstra():
             assert ref.polyline_clearance(g, pts) > 0
             checked += 1
     assert checked >= 10
+
+
+def _serpentine(n):
+    """``n x n`` maze of horizontal walls with gaps at alternating ends, plus a few pillars:
+    the route from the top to the bottom turns at every wall."""
+    g = np.zeros((n, n), bool)
+    for i, r in enumerate(range(2, n - 1, 3)):
+        g[r, :] = True
+        g[r, 0 if i % 2 else n - 1] = False
+    g[np.arange(1, n, 7), np.arange(1, n, 7)[::-1]] = True
+    return g
+
+
+def test_distance_field_exact_on_a_maze_and_random_maps():
+    """The swept field equals an independent Dijkstra everywhere, also where the route turns
+    at every wall (many sweeps) and on random maps."""
+    rng = np.random.default_rng(3)
+    dist = jax.jit(jaxabc.gridsearch.distance_field)
+    grids = [_serpentine(32)]
+    for _ in range(2):
+        g = rng.random((32, 32)) < rng.uniform(0.2, 0.4)
+        grids.append(g)
+    for g in grids:
+        free = np.argwhere(~g)
+        goal = tuple(int(v) for v in free[rng.integers(len(free))])
+        want = ref.octile_distances(g, goal)
+        got = np.asarray(dist(g, goal), np.float64)
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+        fin = np.isfinite(want)
+        np.testing.assert_allclose(got[fin], want[fin], rtol=1e-5)
+    assert np.nanmax(np.where(np.isfinite(want), want, np.nan)) > 0
+    # The serpentine's corner-to-corner route is long and winding (many turns).
+    g = grids[0]
+    assert ref.octile_distances(g, (0, 0))[-1, -1] > 3 * g.shape[0]
