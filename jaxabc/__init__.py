@@ -2,6 +2,7 @@
 
 from jaxabc import (
     avoidance,
+    batching,
     clearance,
     colony,
     cost,
@@ -40,6 +41,7 @@ __all__ = [
     "clearance",
     "colony",
     "avoidance",
+    "batching",
     "cost",
     "currents",
     "gridsearch",

@@ -62,7 +62,7 @@ from jaxabc import movers as _mov
 
 RULES = ("keep", "slow", "stop", "speed", "aside", "back")
 KEEP, SLOW, STOP, SPEED, ASIDE, BACK = range(6)
-_PRIORITY = jnp.array([0, 2, 5, 1, 3, 4])  # by code: stop > back > aside > slow > speed > keep
+_PRIORITY = np.array([0, 2, 5, 1, 3, 4])  # by code: stop > back > aside > slow > speed > keep
 
 
 class AvoidParams(NamedTuple):
@@ -190,7 +190,7 @@ def decide(p, e, v_usv, m, vm, radius, live, room_left, room_right, params: Avoi
     # A mover closing in from the side or from behind: get out of its way.
     rule = jnp.where(~same & ~head_on & ~(crossing & ahead) & closing, SPEED, rule)
     rule = jnp.where(near, rule, KEEP)
-    pr = jnp.where(near, _PRIORITY[rule], -1)
+    pr = jnp.where(near, jnp.asarray(_PRIORITY)[rule], -1)
     worst = jnp.argmax(pr)
     chosen = jnp.where(jnp.any(near), rule[worst], KEEP)
     return chosen, side[worst]

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 # Cells of blocked padding around the map: the outside of the map counts as blocked.
 PAD = 2
@@ -26,7 +27,7 @@ POINT_CAP = float(RADIUS)
 PIECE_CAP = RADIUS - 0.5
 MAX_MARGIN = PIECE_CAP
 
-_OFF = jnp.arange(-RADIUS, RADIUS + 1)
+_OFF = np.arange(-RADIUS, RADIUS + 1)  # numpy: importing jaxabc starts no backend
 
 
 def pad_blocked(grid):

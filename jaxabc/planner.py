@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabc import clearance, colony, currents, gridsearch, movers, smooth
+from jaxabc import batching, clearance, colony, currents, gridsearch, movers, smooth
 from jaxabc.cost import (
     OBJECTIVES,
     CostParams,
@@ -361,16 +361,35 @@ def _solve_batch(scenes, keys, config, still=False):
 _solve_batch_jit = jax.jit(_solve_batch, static_argnums=(2, 3))
 
 
-def solve_batch(scenes: Scene, keys=None, config: Config | None = None) -> Result:
+def solve_batch(scenes: Scene, keys=None, config: Config | None = None, *,
+                chunk: int | None = None, devices=None, progress: bool = False) -> Result:
     """Solves a stacked batch of scenes (leading axis ``B``), one key per scene.
+
+    Batches of any size run in chunks of one compiled size, each split across the local
+    devices (:mod:`jaxabc.batching`); under an outer ``jit`` the batch is one vmapped solve.
 
     Args:
       scenes: a batched :class:`Scene` (``stack_scenes``).
       keys: ``(B,)`` keys; default ``jax.random.split(jax.random.key(0), B)``.
       config: a :class:`Config`.
+      chunk: scenes per compiled call (across all devices); default
+        ``batching.CHUNK_PER_DEVICE`` per device. Larger batches stream through chunks of
+        this size, the last one padded, with results collected on the host.
+      devices: ``None`` (all local devices), a count, or a list of devices; the batch axis
+        of each chunk is sharded over them.
+      progress: show a progress bar over the scenes (needs tqdm, ``jaxabc[progress]``).
 
     Returns:
-      A batched :class:`Result`; element ``b`` equals ``solve(scenes[b], key=keys[b])``.
+      A batched :class:`Result`; element ``b`` equals ``solve(scenes[b], key=keys[b])``
+      (up to floating-point rounding between differently sized batches).
+
+    Examples:
+      >>> import jaxabc
+      >>> batch = jaxabc.stack_scenes([jaxabc.scenes.paper(i) for i in (1, 2, 3)])
+      >>> cfg = jaxabc.Config(num_sources=12, waypoints=6, iterations=40)
+      >>> r = jaxabc.solve_batch(batch, config=cfg)
+      >>> r.length.shape, bool(r.feasible.all())
+      ((3,), True)
     """
     _check_scene(scenes)
     if scenes.grid.ndim != 3:
@@ -378,6 +397,9 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None) -> Resul
                          f"{scenes.grid.shape}; use jaxabc.stack_scenes")
     b = scenes.grid.shape[0]
     config = Config() if config is None else config
+    if not isinstance(config, Config):
+        raise TypeError(f"config: expected a jaxabc.Config, got {type(config).__name__}")
     if keys is None:
         keys = jax.random.split(jax.random.key(0), b)
-    return _solve_batch_jit(scenes, keys, config, _still_water(scenes))
+    return batching.map_batch(_solve_batch, scenes, keys, static=(config, _still_water(scenes)),
+                              chunk=chunk, devices=devices, progress=progress)

@@ -1,0 +1,196 @@
+"""Large batches: fixed-size chunks, streamed one after another, each split across devices.
+
+:func:`map_batch` runs a vmapped, per-element-independent function (the planner's batched
+solve) over a batch of any size:
+
+* **Chunks of one compiled size.** A batch larger than ``chunk`` is cut into chunks of
+  exactly ``chunk`` elements (the last one padded with copies of the batch's last element),
+  so the function compiles once for all large batches and the working memory stays that of
+  one chunk. Inputs are copied to the host
+  once; each chunk's result is fetched to the host before the next-but-one chunk is started,
+  so resident memory grows with the results, not with the intermediate arrays.
+* **Devices.** Each chunk is placed on a ``Mesh`` of the local devices with
+  ``NamedSharding(mesh, P("batch"))`` (chunks are padded to a multiple of the device count)
+  and the function runs under ``shard_map``: every device solves its own slice of the chunk,
+  with no communication between devices.
+* **Progress** on request, with :func:`jaxabc.progress.bar`.
+
+Element ``b`` of the result does not depend on the chunking or the device count beyond
+floating-point rounding (XLA may vectorise a different batch size differently).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from jaxabc import progress as _progress
+
+# Scenes per device in one compiled call. On 2 CPU cores a batch of 256 20x20 scenes runs
+# at full speed per scene while larger single calls get slower per scene; accelerators want
+# larger chunks (pass ``chunk``).
+CHUNK_PER_DEVICE = 256
+AXIS = "batch"
+
+
+def local_mesh(devices=None) -> Mesh:
+    """A one-axis ``Mesh`` named ``"batch"`` over ``devices`` (default: this process's).
+
+    Args:
+      devices: ``None`` (all of ``jax.local_devices()``), a device count ``n`` (the first
+        ``n`` local devices) or a sequence of devices.
+
+    Returns:
+      A :class:`jax.sharding.Mesh` with the single axis ``"batch"``.
+
+    Examples:
+      >>> from jaxabc import batching
+      >>> batching.local_mesh(1).axis_names
+      ('batch',)
+    """
+    local = jax.local_devices()
+    if devices is None:
+        devs = local
+    elif isinstance(devices, int) and not isinstance(devices, bool):
+        if not 1 <= devices <= len(local):
+            raise ValueError(f"devices: expected 1..{len(local)} local devices, got {devices}")
+        devs = local[:devices]
+    elif isinstance(devices, (list, tuple)) and len(devices) > 0:
+        devs = list(devices)
+    else:
+        raise TypeError(f"devices: expected None, a device count or a list of devices, got "
+                        f"{devices!r}")
+    return Mesh(np.asarray(devs, dtype=object), (AXIS,))
+
+
+def chunk_layout(total: int, chunk: int, num_devices: int = 1) -> tuple[int, int]:
+    """``(num_chunks, chunk_size)`` for ``total`` elements in chunks of ``chunk``.
+
+    A batch that fits in one chunk is one call of its own size; a larger one runs in chunks
+    of exactly ``chunk`` (the last one padded), so every large batch reuses one compilation.
+    Sizes are rounded up to a multiple of ``num_devices``.
+
+    Examples:
+      >>> chunk_layout(10_000, 256)
+      (40, 256)
+      >>> chunk_layout(5, 256, num_devices=2)
+      (1, 6)
+    """
+    if total < 1:
+        raise ValueError(f"batch: expected at least one element, got {total}")
+    if not isinstance(chunk, int) or isinstance(chunk, bool) or chunk < 1:
+        raise ValueError(f"chunk: expected an integer >= 1, got {chunk!r}")
+    size = -(-min(total, chunk) // num_devices) * num_devices
+    return -(-total // size), size
+
+
+def _is_traced(tree) -> bool:
+    return any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(tree))
+
+
+def _split_keys(keys):
+    """Raw key data as host numpy and a function that rebuilds keys from a slice of it."""
+    if jax.dtypes.issubdtype(keys.dtype, jax.dtypes.prng_key):
+        impl = jax.random.key_impl(keys)
+        return (np.asarray(jax.random.key_data(keys)),
+                lambda d: jax.random.wrap_key_data(d, impl=impl))
+    return np.asarray(keys), jnp.asarray
+
+
+@functools.lru_cache(maxsize=64)
+def _compiled(fn: Callable, static: tuple, mesh: Mesh | None):
+    def f(batch, keys):
+        return fn(batch, keys, *static)
+
+    if mesh is None:
+        return jax.jit(f)
+    spec = P(AXIS)
+    return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=(spec, spec), out_specs=spec,
+                                 check_vma=False))
+
+
+def map_batch(fn: Callable, batch, keys, *, static: tuple = (), chunk: int | None = None,
+              devices=None, progress: bool = False, desc: str = "solve_batch"):
+    """Runs ``fn(batch, keys, *static)`` over a batch of any size, chunked and sharded.
+
+    Args:
+      fn: ``fn(batch, keys, *static) -> tree``, vmapped over the leading axis and independent
+        per element (element ``b`` of the output depends only on element ``b`` of the
+        inputs). A module-level function, so that compilations are reused between calls.
+      batch: a pytree of arrays with leading axis ``B``.
+      keys: ``(B,)`` PRNG keys (typed or raw ``uint32``).
+      static: hashable extra arguments of ``fn`` (a :class:`jaxabc.Config`, flags).
+      chunk: elements per compiled call, across all devices; default
+        ``CHUNK_PER_DEVICE`` per device.
+      devices: see :func:`local_mesh`; with more than one, each chunk is split across them.
+      progress: show a progress bar over the elements (needs tqdm).
+      desc: the bar's label.
+
+    Returns:
+      ``fn``'s output tree for the whole batch, leading axis ``B``. Under an outer ``jit``
+      (traced inputs) this is simply ``fn(batch, keys, *static)``, unchunked.
+
+    Examples:
+      >>> import jax, jax.numpy as jnp
+      >>> from jaxabc import batching
+      >>> def f(x, k):
+      ...     return x * 2 + jax.vmap(lambda kk: jax.random.uniform(kk))(k) * 0
+      >>> y = batching.map_batch(f, jnp.arange(5.0), jax.random.split(jax.random.key(0), 5),
+      ...                        chunk=2)
+      >>> y.tolist()
+      [0.0, 2.0, 4.0, 6.0, 8.0]
+    """
+    if not isinstance(progress, bool):
+        raise TypeError(f"progress: expected True or False, got {progress!r}")
+    if _is_traced((batch, keys)):
+        return fn(batch, keys, *static)
+    leaves = jax.tree_util.tree_leaves(batch)
+    total = leaves[0].shape[0]
+    if keys.shape[:1] != (total,):
+        raise ValueError(f"keys: expected {total} keys (one per scene), got shape {keys.shape}")
+    mesh = local_mesh(devices)
+    nd = mesh.devices.size
+    chunk = CHUNK_PER_DEVICE * nd if chunk is None else chunk
+    n, size = chunk_layout(total, chunk, nd)
+    run = _compiled(fn, tuple(static), mesh if nd > 1 else None)
+    sharding = NamedSharding(mesh, P(AXIS)) if nd > 1 else None
+
+    if n == 1 and size == total and nd == 1:
+        # The common case: one call on the inputs as they are, no host round trip.
+        with _progress.bar(total, enabled=progress, desc=desc, unit="scene") as bar:
+            out = jax.block_until_ready(run(batch, keys))
+            bar.update(total)
+        return out
+
+    host = jax.tree_util.tree_map(np.asarray, batch)
+    kdata, make_keys = _split_keys(keys)
+
+    def launch(i):
+        idx = np.minimum(np.arange(i * size, (i + 1) * size), total - 1)
+        part = jax.tree_util.tree_map(lambda a: np.take(a, idx, axis=0), host)
+        k = make_keys(np.take(kdata, idx, axis=0))
+        if sharding is not None:
+            part, k = jax.device_put((part, k), sharding)
+        return run(part, k), min(size, total - i * size)
+
+    outs = []
+    with _progress.bar(total, enabled=progress, desc=desc, unit="scene") as bar:
+        pending = launch(0)
+        for i in range(n):
+            # Dispatch the next chunk before fetching this one, so the host-side slicing
+            # and transfer overlap the computation.
+            nxt = launch(i + 1) if i + 1 < n else None
+            out, real = pending
+            outs.append(jax.tree_util.tree_map(lambda a, r=real: np.asarray(a)[:r], out))
+            bar.update(real)
+            del out
+            pending = nxt
+    if len(outs) == 1:
+        return jax.tree_util.tree_map(jnp.asarray, outs[0])
+    return jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a, 0)), *outs)
