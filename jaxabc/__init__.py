@@ -2,6 +2,7 @@
 
 from jaxabc import (
     avoidance,
+    batching,
     clearance,
     colony,
     cost,
@@ -41,6 +42,7 @@ __all__ = [
     "clearance",
     "colony",
     "avoidance",
+    "batching",
     "cost",
     "currents",
     "gridsearch",
