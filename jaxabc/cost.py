@@ -81,29 +81,34 @@ def sdf_lookup(points, sdf, height, corners=None):
     return top + fv * (bot - top)
 
 
-def _static_terms(a, b, scene: Scene, params: CostParams, corners):
+def _static_terms(a, b, scene: Scene, params: CostParams, corners, t0=None):
     """Objective part, static-obstacle and current penalties, and duration of segments.
+
+    With a time-varying current, ``a -> b`` are consecutive segments along axis -2 (the
+    first starting at ``t0``, default the departure) so that each piece meets the current
+    of the moment the vehicle passes it (:func:`jaxabc.currents.chain_motion`).
 
     Returns:
       ``(cost (...), duration (...), sample points (..., samples, 2), length (...))``.
     """
-    d = b - a
-    # sqrt with a floor keeps the gradient finite for zero-length segments.
-    length = jnp.sqrt(jnp.sum(d * d, -1) + 1e-12)
-    t = (jnp.arange(params.samples, dtype=a.dtype) + 0.5) / params.samples
-    pts = a[..., None, :] + t[:, None] * d[..., None, :]
+    length, e, pts = _cur.sample_segments(a, b, params.samples)
     sd = sdf_lookup(pts, scene.sdf, scene.grid.shape[-2], corners)
     viol = jax.nn.relu(scene.margin + params.buffer - sd)
     cost = params.weight * length * jnp.mean(viol, -1)
     speed = scene.usv_speed
     needs_motion = params.currents or params.objective != "length"
     if needs_motion:
-        e = d / length[..., None]
-        c = _cur.current_at(pts, scene.current)
-        s, sin_crab, _ = _cur.motion(e[..., None, :], c, speed)
+        clock = "ground" if params.objective == "energy" else "sail"
+        m = _cur.chain_motion(a, b, scene, params.samples, clock=clock, t0=t0)
+        if clock == "ground" and _cur.timed(scene):
+            # Duration and the crab/stall penalty follow the sailing schedule, the energy
+            # the constant-ground-speed clock (the same in a snapshot current).
+            m_sail = _cur.chain_motion(a, b, scene, params.samples, t0=t0)
+        else:
+            m_sail = m
+        s, sin_crab = m_sail.ground_speed, m_sail.sin_crab
         floor = _cur.MIN_SPEED_FRACTION * speed
-        s_safe = jnp.where(jnp.isfinite(s), jnp.maximum(s, floor), floor)
-        duration = length * jnp.mean(1.0 / s_safe, -1)
+        duration = m_sail.duration
         bad = (jax.nn.relu(sin_crab - jnp.sin(params.max_crab))
                + jax.nn.relu(floor - jnp.where(jnp.isfinite(s), s, -speed)) / speed)
         cost = cost + params.current_weight * length * jnp.mean(bad, -1)
@@ -114,9 +119,7 @@ def _static_terms(a, b, scene: Scene, params: CostParams, corners):
     elif params.objective == "time":
         cost = cost + duration
     else:  # energy: constant ground speed `speed`, through-water velocity speed*e - c
-        vtw = speed * e[..., None, :] - c
-        p3 = jnp.sum(vtw * vtw, -1) ** 1.5
-        cost = cost + length * jnp.mean(p3, -1) / speed
+        cost = cost + _cur.energy_work(m, speed) / speed
     return cost, duration, pts, length
 
 
@@ -146,7 +149,8 @@ def segment_terms(a, b, scene: Scene, params: CostParams | None = None, corners=
       scene: an unbatched :class:`Scene`.
       params: cost numbers.
       corners: optional ``sdf_corners(scene.sdf)``, precomputed.
-      t0: ``(...)`` time at which each segment starts (for the mover penalty); default 0.
+      t0: ``(...)`` time at which each segment starts (for the mover penalty and a
+        time-varying current); default 0.
       active: ``(M,)`` bool, movers that take part (default: all live movers).
 
     Returns:
@@ -154,7 +158,13 @@ def segment_terms(a, b, scene: Scene, params: CostParams | None = None, corners=
       penalties, and the time the vehicle needs for the segment.
     """
     params = CostParams() if params is None else params
-    cost, duration, pts, length = _static_terms(a, b, scene, params, corners)
+    if _cur.timed(scene):  # each segment its own chain, starting at its t0
+        cost, duration, pts, length = _static_terms(a[..., None, :], b[..., None, :], scene,
+                                                    params, corners, t0)
+        cost, duration, pts, length = cost[..., 0], duration[..., 0], pts[..., 0, :, :], \
+            length[..., 0]
+    else:
+        cost, duration, pts, length = _static_terms(a, b, scene, params, corners)
     if _uses_movers(scene, params):
         t0 = jnp.zeros(length.shape, a.dtype) if t0 is None else t0
         cost = cost + _mover_penalty(pts, length, duration, t0, scene, params, active)

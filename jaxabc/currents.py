@@ -20,12 +20,28 @@ is infeasible.
 a constant speed over ground ``usv_speed`` along the path, so ``v_tw = usv_speed e - c`` and
 ``dt = ds / usv_speed``: going with the current is cheap, against it expensive. (At constant
 *through-water* speed the energy would be ``V**3 T``, i.e. the time objective again.)
+
+**One motion model** (:func:`segment_motion`, :func:`chain_motion`) serves the cost's time,
+energy and current terms and :func:`travel_time`/:func:`energy`: a segment is cut into ``n``
+equal pieces, each sailed at the ground speed at its midpoint, so a segment takes
+``length * mean(1 / s)`` (stalled pieces counted at the floor speed ``MIN_SPEED_FRACTION *
+V``; :func:`travel_time` reports them as ``inf``).
+
+**Currents that change with time.** A scene may carry layers ``current_series (T, H, W, 2)``
+at times ``current_times (T,)`` measured from the departure. The current is then linear in
+time between layers (the nearest layer holds outside their span) and each piece's midpoint
+current is taken at the moment the vehicle enters the piece: under heading correction at
+through-water speed ``V`` (a sequential integration along the path, ``lax.scan``), and for the
+energy model at the constant ground speed (time = distance / ``usv_speed``). A scene without
+layers (a snapshot) is computed exactly as before, bit for bit.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -165,23 +181,58 @@ def vortex(centre, circulation: float, core_radius: float = 2.0) -> Field:
 # --- JAX side -------------------------------------------------------------------------------
 
 
-def current_at(points, field):
-    """Bilinear interpolation of ``field (H, W, 2)`` (cell centres) at world ``points (..., 2)``.
-
-    Outside the span of cell centres the nearest border values are used.
-    """
-    h, w = field.shape[:2]
+def _bilinear_index(points, h, w):
     gx = jnp.clip(points[..., 0] - 0.5, 0.0, w - 1.0)
     gy = jnp.clip(h - 0.5 - points[..., 1], 0.0, h - 1.0)  # row coordinate
     c0 = jnp.clip(jnp.floor(gx).astype(jnp.int32), 0, max(w - 2, 0))
     r0 = jnp.clip(jnp.floor(gy).astype(jnp.int32), 0, max(h - 2, 0))
     c1 = jnp.minimum(c0 + 1, w - 1)
     r1 = jnp.minimum(r0 + 1, h - 1)
-    fx = (gx - c0)[..., None]
-    fy = (gy - r0)[..., None]
+    return r0, r1, c0, c1, (gx - c0)[..., None], (gy - r0)[..., None]
+
+
+def current_at(points, field):
+    """Bilinear interpolation of ``field (H, W, 2)`` (cell centres) at world ``points (..., 2)``.
+
+    Outside the span of cell centres the nearest border values are used.
+    """
+    h, w = field.shape[:2]
+    r0, r1, c0, c1, fx, fy = _bilinear_index(points, h, w)
     top = field[r0, c0] * (1 - fx) + field[r0, c1] * fx
     bot = field[r1, c0] * (1 - fx) + field[r1, c1] * fx
     return top * (1 - fy) + bot * fy
+
+
+def current_at_time(points, t, series, times):
+    """The current of layers ``series (T, H, W, 2)`` at ``times (T,)``, at world ``points
+    (..., 2)`` and times ``t (...)``: bilinear in space, linear in time (nearest layer held
+    before the first and after the last).
+
+    Examples:
+      >>> import jax.numpy as jnp
+      >>> layers = jnp.stack([jnp.zeros((2, 2, 2)), jnp.ones((2, 2, 2))])
+      >>> c = current_at_time(jnp.array([[1.0, 1.0]]), jnp.array([0.25]), layers,
+      ...                     jnp.array([0.0, 1.0]))
+      >>> c.tolist()
+      [[0.25, 0.25]]
+    """
+    nt, h, w = series.shape[:3]
+    r0, r1, c0, c1, fx, fy = _bilinear_index(points, h, w)
+    t = jnp.broadcast_to(t, points.shape[:-1])
+    if nt == 1:
+        k0 = k1 = jnp.zeros(t.shape, jnp.int32)
+        ft = jnp.zeros(t.shape + (1,), series.dtype)
+    else:
+        k0 = jnp.clip(jnp.searchsorted(times, t, side="right") - 1, 0, nt - 2).astype(jnp.int32)
+        k1 = k0 + 1
+        ft = jnp.clip((t - times[k0]) / (times[k1] - times[k0]), 0.0, 1.0)[..., None]
+
+    def layer(k):
+        top = series[k, r0, c0] * (1 - fx) + series[k, r0, c1] * fx
+        bot = series[k, r1, c0] * (1 - fx) + series[k, r1, c1] * fx
+        return top * (1 - fy) + bot * fy
+
+    return layer(k0) * (1 - ft) + layer(k1) * ft
 
 
 def motion(e, c, speed):
@@ -202,20 +253,109 @@ def motion(e, c, speed):
     return s, jnp.abs(ratio), heading
 
 
-def segment_motion(a, b, field, speed, samples: int):
-    """Sampled motion along segments ``a -> b``.
+class Motion(NamedTuple):
+    """Sampled motion along segments (the one model of the module docstring)."""
 
-    Returns:
-      ``(length (...), ground_speed (..., samples), sin_crab (..., samples), pts, e)``.
-    """
+    length: jax.Array  # (...) segment length
+    e: jax.Array  # (..., 2) unit direction
+    pts: jax.Array  # (..., n, 2) piece midpoints
+    current: jax.Array  # (..., n, 2) water velocity at each midpoint when the vehicle passes
+    ground_speed: jax.Array  # (..., n) speed over ground; -inf: cross-flow cannot be cancelled
+    sin_crab: jax.Array  # (..., n) |c_perp| / usv_speed
+    duration: jax.Array  # (...) time, stalled pieces counted at the floor speed (finite)
+    stall: jax.Array  # (...) bool: a piece at or below the floor speed
+
+
+def sample_segments(a, b, samples: int):
+    """``(length (...), e (..., 2), pts (..., samples, 2))`` of segments ``a -> b``, with the
+    midpoints of ``samples`` equal pieces."""
     d = b - a
+    # sqrt with a floor keeps the gradient finite for zero-length segments.
     length = jnp.sqrt(jnp.sum(d * d, -1) + 1e-12)
     e = d / length[..., None]
     t = (jnp.arange(samples, dtype=a.dtype) + 0.5) / samples
     pts = a[..., None, :] + t[:, None] * d[..., None, :]
-    c = current_at(pts, field)
+    return length, e, pts
+
+
+def _floor_speed(s, speed):
+    floor = MIN_SPEED_FRACTION * speed
+    return jnp.where(jnp.isfinite(s), jnp.maximum(s, floor), floor), s <= floor
+
+
+def _motion_from(length, e, pts, c, speed):
     s, sin_crab, _ = motion(e[..., None, :], c, speed)
-    return length, s, sin_crab, pts, e
+    s_safe, slow = _floor_speed(s, speed)
+    return Motion(length, e, pts, c, s, sin_crab, length * jnp.mean(1.0 / s_safe, -1),
+                  jnp.any(slow, -1))
+
+
+def segment_motion(a, b, field, speed, samples: int):
+    """Motion along independent segments ``a -> b`` in a snapshot ``field (H, W, 2)``.
+
+    Returns:
+      ``(length (...), ground_speed (..., samples), sin_crab (..., samples), pts, e)``; see
+      :func:`chain_motion` for the full :class:`Motion` (and time-varying currents).
+    """
+    length, e, pts = sample_segments(a, b, samples)
+    m = _motion_from(length, e, pts, current_at(pts, field), speed)
+    return m.length, m.ground_speed, m.sin_crab, m.pts, m.e
+
+
+def timed(scene) -> bool:
+    """True when ``scene`` carries a current that changes with time (static: from shapes)."""
+    return getattr(scene, "current_series", None) is not None
+
+
+def chain_motion(a, b, scene, samples: int, *, clock: str = "sail", t0=None):
+    """Motion along segments ``a -> b (..., N, 2)`` under ``scene``'s current.
+
+    With a snapshot current the segments are independent (one vectorised evaluation). With a
+    time-varying current each segment starts when the previous one (along the second-last
+    axis) ends, the first at ``t0`` (default 0, the departure), and every piece's current is
+    taken at the moment the vehicle enters it.
+
+    Args:
+      a, b: ``(..., N, 2)`` segment endpoints; consecutive along axis -2 when timed.
+      scene: a :class:`jaxabc.Scene` (its current, layers and ``usv_speed``).
+      samples: pieces per segment.
+      clock: ``"sail"``: the vehicle moves at its heading-corrected ground speed (travel
+        time); ``"ground"``: at constant ground speed ``usv_speed`` (the energy model).
+      t0: ``(...)`` start time of the first segment.
+
+    Returns:
+      A :class:`Motion` with ``(..., N)`` leading axes.
+    """
+    speed = scene.usv_speed
+    length, e, pts = sample_segments(a, b, samples)
+    if not timed(scene):
+        return _motion_from(length, e, pts, current_at(pts, scene.current), speed)
+    series, times = scene.current_series, scene.current_times
+    lead = pts.shape[:-3]
+    nseg = pts.shape[-3]
+    t0 = jnp.zeros(lead, pts.dtype) if t0 is None else jnp.broadcast_to(t0, lead)
+    dl = jnp.broadcast_to((length / samples)[..., None], lead + (nseg, samples))
+    if clock == "ground":
+        arc = jnp.cumsum(dl.reshape(lead + (-1,)), -1) - dl.reshape(lead + (-1,))
+        t_in = (t0[..., None] + arc / speed).reshape(dl.shape)
+        return _motion_from(length, e, pts, current_at_time(pts, t_in, series, times), speed)
+    if clock != "sail":
+        raise ValueError(f"clock: 'sail' or 'ground', got {clock!r}")
+    flat = pts.reshape(lead + (nseg * samples, 2))
+    ee = jnp.broadcast_to(e[..., None, :], lead + (nseg, samples, 2)).reshape(flat.shape)
+    seq = (jnp.moveaxis(flat, -2, 0), jnp.moveaxis(ee, -2, 0),
+           jnp.moveaxis(dl.reshape(lead + (-1,)), -1, 0))
+
+    def step(t, x):
+        p, d, piece = x
+        c = current_at_time(p, t, series, times)
+        s, _, _ = motion(d, c, speed)
+        s_safe, _ = _floor_speed(s, speed)
+        return t + piece / s_safe, c
+
+    _, c = jax.lax.scan(step, t0, seq)
+    c = jnp.moveaxis(c, 0, -2).reshape(lead + (nseg, samples, 2))
+    return _motion_from(length, e, pts, c, speed)
 
 
 def stretch_ok(s, sin_crab, speed, max_crab):
@@ -224,18 +364,21 @@ def stretch_ok(s, sin_crab, speed, max_crab):
 
 
 def path_motion(path, field, speed, *, samples: int = 8):
-    """Per-segment travel time and worst stretch of a polyline ``(M, 2)``.
+    """Per-segment travel time and worst stretch of a polyline ``(M, 2)`` in a snapshot
+    ``field``.
 
     Returns:
       ``(times (M-1,), worst_sin_crab (M-1,), min_ground_speed (M-1,))``; a segment with any
       stalled sample has time ``inf``.
     """
-    a, b = path[:-1], path[1:]
-    length, s, sin_crab, _, _ = segment_motion(a, b, field, speed, samples)
-    stall = jnp.any(s <= MIN_SPEED_FRACTION * speed, -1)
-    inv = 1.0 / jnp.maximum(s, MIN_SPEED_FRACTION * speed)
-    times = jnp.where(stall, jnp.inf, length * jnp.mean(inv, -1))
-    return times, jnp.max(sin_crab, -1), jnp.min(s, -1)
+    length, e, pts = sample_segments(path[:-1], path[1:], samples)
+    m = _motion_from(length, e, pts, current_at(pts, field), speed)
+    return _path_summary(m)
+
+
+def _path_summary(m: Motion):
+    times = jnp.where(m.stall, jnp.inf, m.duration)
+    return times, jnp.max(m.sin_crab, -1), jnp.min(m.ground_speed, -1)
 
 
 def _dense(path, extra: int):
@@ -250,7 +393,8 @@ def travel_time(path, scene, *, max_crab: float = math.pi / 3, samples: int = 4,
 
     The vehicle steers the heading correction of the module docstring on every stretch. The
     path is densified (``extra`` points, default ``3 (H + W)``) and each piece sampled at
-    ``samples`` points (midpoint rule).
+    ``samples`` points (midpoint rule). A time-varying current is integrated from the
+    departure (time 0) along the path.
 
     Returns:
       ``()`` time, ``inf`` if any stretch needs a crab angle beyond ``max_crab`` or cannot
@@ -267,7 +411,8 @@ def travel_time(path, scene, *, max_crab: float = math.pi / 3, samples: int = 4,
     """
     h, w = scene.grid.shape[-2:]
     dense = _dense(path, 3 * (h + w) if extra is None else extra)
-    times, sin_crab, s_min = path_motion(dense, scene.current, scene.usv_speed, samples=samples)
+    times, sin_crab, s_min = _path_summary(
+        chain_motion(dense[:-1], dense[1:], scene, samples))
     ok = jnp.all(stretch_ok(s_min, sin_crab, scene.usv_speed, max_crab))
     return jnp.where(ok, jnp.sum(times), jnp.inf)
 
@@ -277,8 +422,12 @@ def energy(path, scene, *, samples: int = 4, extra: int | None = None):
     (the energy model of the module docstring)."""
     h, w = scene.grid.shape[-2:]
     dense = _dense(path, 3 * (h + w) if extra is None else extra)
-    a, b = dense[:-1], dense[1:]
-    length, _, _, pts, e = segment_motion(a, b, scene.current, scene.usv_speed, samples)
-    c = current_at(pts, scene.current)
-    vtw = scene.usv_speed * e[:, None, :] - c
-    return jnp.sum(length * jnp.mean(jnp.sum(vtw * vtw, -1) ** 1.5, -1)) / scene.usv_speed
+    m = chain_motion(dense[:-1], dense[1:], scene, samples, clock="ground")
+    return jnp.sum(energy_work(m, scene.usv_speed)) / scene.usv_speed
+
+
+def energy_work(m: Motion, speed):
+    """``(...)`` ``length * mean |v_tw|^3`` of each segment of a :class:`Motion` (the energy
+    at constant ground speed ``speed`` is this divided by ``speed``)."""
+    vtw = speed * m.e[..., None, :] - m.current
+    return m.length * jnp.mean(jnp.sum(vtw * vtw, -1) ** 1.5, -1)

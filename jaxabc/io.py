@@ -1,6 +1,8 @@
-"""Readers for the MovingAI grid path-finding benchmark (``.map`` and ``.scen`` files).
+"""Readers: the MovingAI grid path-finding benchmark (``.map`` and ``.scen`` files) and ocean
+currents (NetCDF, :func:`read_currents`).
 
-Pure Python and numpy; nothing here needs JAX. The MovingAI format
+Pure Python and numpy; nothing here needs JAX. :func:`read_currents` needs the optional
+``ocean`` extra (xarray with h5netcdf/scipy), imported only when it is called. The MovingAI format
 (https://movingai.com/benchmarks/formats.html):
 
 * ``.map``: four header lines ``type octile``, ``height H``, ``width W``, ``map``, then ``H``
@@ -25,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["PASSABLE", "BLOCKED", "Scenario", "read_map", "read_scen"]
+__all__ = ["PASSABLE", "BLOCKED", "Scenario", "read_currents", "read_map", "read_scen"]
 
 #: Map characters that are free (passable) cells.
 PASSABLE = frozenset(".GS")
@@ -240,3 +242,44 @@ def read_scen(path) -> list[Scenario]:
             continue
         out.append(_parse_scen_row(name, i, line))
     return out
+
+
+def read_currents(source, *, time=0, depth=0, variables=None):
+    """Reads ocean currents (HYCOM, Copernicus Marine, ROMS-like projected grids) into a chart.
+
+    Velocities are found by CF ``standard_name`` first (``eastward_sea_water_velocity`` /
+    ``northward_sea_water_velocity``, the ``surface_`` forms, ``x_``/``y_sea_water_velocity``
+    on projected grids), then by the usual names (``water_u``/``water_v``, ``uo``/``vo``,
+    ``u``/``v``). Packed values (``scale_factor``, ``_FillValue``) are unpacked; NaN, fill
+    values and a land-mask variable mark land. Times that xarray cannot decode (HYCOM GLBy's
+    ``hours since analysis``) are read raw; the time between steps comes from the unit word.
+
+    Args:
+      source: a file path (NetCDF4/HDF5 or NetCDF3) or an ``xarray.Dataset``.
+      time: time-step index (default 0), a ``slice`` of steps, or ``None`` for every step
+        (a chart with several steps gives scenes whose current changes with time).
+      depth: depth-level index (default 0, the first level: the surface in HYCOM and
+        Copernicus files; ``chart.depth`` reports the level read).
+      variables: ``(u_name, v_name)`` to override the search.
+
+    Returns:
+      A :class:`jaxabc.ocean.Chart`: ``u``, ``v`` (m/s), ``land``, ``kind``, cell size,
+      ``times``; ``chart.scene(start, goal, usv_speed=...)`` builds a scene.
+
+    Raises:
+      ImportError: xarray is not installed (``pip install 'jaxabc[ocean]'``).
+      ValueError: no velocity variables (the message lists the file's variables), no water,
+        irregular or missing coordinates, an index out of range.
+
+    Examples:
+      >>> import numpy as np, xarray as xr
+      >>> ds = xr.Dataset({"uo": (("lat", "lon"), np.full((3, 4), 0.1)),
+      ...                  "vo": (("lat", "lon"), np.zeros((3, 4)))},
+      ...                 coords={"lat": [10.0, 10.1, 10.2], "lon": [50.0, 50.1, 50.2, 50.3]})
+      >>> chart = read_currents(ds)
+      >>> chart.kind, chart.shape, round(chart.dy, -1)
+      ('lonlat', (3, 4), 11060.0)
+    """
+    from jaxabc import ocean
+
+    return ocean.read_currents(source, time=time, depth=depth, variables=variables)

@@ -194,6 +194,10 @@ def _path_objective(scene: Scene, cfg: Config, still: bool = False) -> colony.Ob
     corners = sdf_corners(scene.sdf)
     timed = params.movers and scene.movers.pos.shape[0] > 0
     active = _active_movers(scene, cfg) if timed else None
+    # A current that changes with time: moving one waypoint changes when every later
+    # segment is sailed, so those cases re-evaluate the whole polygon too.
+    timed = timed or (currents.timed(scene)
+                      and (params.currents or params.objective != "length"))
 
     def full(x):
         poly = polygon(x.reshape(x.shape[0], k, 2), scene)
@@ -314,9 +318,10 @@ _solve_jit = jax.jit(_solve, static_argnums=(2, 3))
 def _still_water(scene: Scene) -> bool:
     """True when the scene's current is concrete (not traced) and zero everywhere."""
     cur = scene.current
-    if isinstance(cur, jax.core.Tracer):
+    if isinstance(cur, jax.core.Tracer) or isinstance(scene.current_series, jax.core.Tracer):
         return False
-    return not np.any(np.asarray(cur))
+    series = scene.current_series
+    return not np.any(np.asarray(cur)) and (series is None or not np.any(np.asarray(series)))
 
 
 def _check_scene(scene):

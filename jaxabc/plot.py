@@ -98,3 +98,78 @@ def rollout(scene, run, result=None, *, ax=None, title=None):
         ax.plot(*usv[k], "o", color="k", ms=4, label="closest approach")
     ax.legend(loc="upper right", fontsize=7)
     return ax
+
+
+def chart(chart, result=None, *, ax=None, step: int = 0, title=None, arrows: int = 18,
+          refine: int | None = None):
+    """Draws an ocean chart (:class:`jaxabc.ocean.Chart`): land, the current speed as a colour
+    map with arrows, and planned paths, on longitude/latitude axes (degrees) or x/y (km).
+
+    Args:
+      chart: the chart the scene was built from.
+      result: a :class:`jaxabc.Result`, a ``{label: Result}`` dict of several, or ``None``.
+      ax: a matplotlib axes; a new figure is made if ``None``.
+      step: the chart's time step to show.
+      title: axes title.
+      arrows: about this many current arrows along the longer side.
+      refine: the scenes' ``refine`` (default: that of the chart's last scene).
+
+    Returns:
+      The matplotlib axes.
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.ticker import FuncFormatter
+
+    if ax is None:
+        h, w = chart.shape
+        aspect = (h * chart.dy) / (w * chart.dx)
+        _, ax = plt.subplots(figsize=(7, max(3.0, min(10.0, 6.0 * aspect))))
+    lonlat = chart.kind == "lonlat"
+    k = 1.0 if lonlat else 1e-3  # projected axes in km
+    x, y = chart.x * k, chart.y * k
+    hx, hy = (x[1] - x[0]) / 2, (y[0] - y[1]) / 2
+    extent = (x[0] - hx, x[-1] + hx, y[-1] - hy, y[0] + hy)
+    speed = chart.speed_at(step)
+    im = ax.imshow(np.ma.masked_invalid(speed), cmap="viridis", extent=extent, origin="upper",
+                   interpolation="nearest", vmin=0)
+    ax.figure.colorbar(im, ax=ax, shrink=0.8, label="current speed (m/s)")
+    ax.imshow(np.where(chart.land, 1.0, np.nan), cmap=ListedColormap(["#c8b88a"]),
+              extent=extent, origin="upper", interpolation="nearest")
+    stride = max(1, max(chart.shape) // max(arrows, 1))
+    xx, yy = np.meshgrid(x[::stride], y[::stride])
+    u = chart.u[step, ::stride, ::stride]
+    v = chart.v[step, ::stride, ::stride]
+    # angles="uv" draws (east, north) in screen space, which shows equal metres on both axes
+    ax.quiver(xx, yy, u, v, color="white", alpha=0.8, width=0.0025)
+    if result is not None:
+        runs = result if isinstance(result, dict) else {"path": result}
+        colours = ["tab:red", "tab:orange", "tab:pink", "tab:cyan"]
+        for i, (label, r) in enumerate(runs.items()):
+            p = chart.to_geo(np.asarray(r.path), refine=refine) * k
+            ok = bool(r.feasible)
+            hours = chart.seconds(float(r.travel_time)) / 3600
+            ax.plot(p[:, 0], p[:, 1], "-", color=colours[i % len(colours)], lw=2,
+                    label=f"{label}: {hours:.1f} h" + ("" if ok else " (INFEASIBLE)"))
+        first = chart.to_geo(np.asarray(next(iter(runs.values())).path), refine=refine) * k
+        ax.plot(*first[0], "s", color="gold", mec="k", ms=9)
+        ax.plot(*first[-1], "*", color="red", mec="k", ms=13)
+        ax.legend(loc="lower right", fontsize=8)
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    if lonlat:
+        ax.xaxis.set_major_formatter(FuncFormatter(
+            lambda v, _: f"{abs(v):g}°{'W' if v < 0 else 'E'}"))
+        ax.yaxis.set_major_formatter(FuncFormatter(
+            lambda v, _: f"{abs(v):g}°{'S' if v < 0 else 'N'}"))
+        ax.set_xlabel("longitude")
+        ax.set_ylabel("latitude")
+        # equal metres on both axes (equirectangular at the chart's latitude)
+        ax.set_aspect((chart.ddeg_x / chart.dx) / (chart.ddeg_y / chart.dy))
+    else:
+        ax.set_xlabel("x (km)")
+        ax.set_ylabel("y (km)")
+        ax.set_aspect("equal")
+    if title:
+        ax.set_title(title)
+    return ax

@@ -39,6 +39,9 @@ class Scene(NamedTuple):
     current: jax.Array  # (H, W, 2) float32 water velocity (u east, v north) at cell centres
     usv_speed: jax.Array  # () float32 through-water speed of the vehicle, cells per unit time
     movers: Movers  # moving obstacles, (M,)-leading arrays, padded and masked
+    # A current that changes with time (None: the snapshot `current` holds at all times).
+    current_series: jax.Array | None = None  # (T, H, W, 2) float32, layers at current_times
+    current_times: jax.Array | None = None  # (T,) float32 increasing, time since departure
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -47,7 +50,8 @@ class Scene(NamedTuple):
 
     @classmethod
     def from_grid(cls, grid, start, goal, *, margin: float = DEFAULT_MARGIN, current=None,
-                  usv_speed: float = 1.0, movers: Movers | None = None) -> Scene:
+                  usv_speed: float = 1.0, movers: Movers | None = None,
+                  current_times=None) -> Scene:
         """Validates the input and builds a scene.
 
         Args:
@@ -58,9 +62,15 @@ class Scene(NamedTuple):
             from the map border, ``0 <= margin < 1.5``.
           current: water current: a :class:`jaxabc.currents.Field` (``currents.uniform``,
             ``currents.from_arrays``, ...), a ``(u, v)`` pair of ``(H, W)`` arrays, an
-            ``(H, W, 2)`` array, or ``None`` for still water.
+            ``(H, W, 2)`` array, or ``None`` for still water; or a ``(T, H, W, 2)`` stack of
+            layers together with ``current_times``.
           usv_speed: the vehicle's through-water speed, cells per unit time, ``> 0``.
           movers: moving obstacles (:class:`jaxabc.Movers`), or ``None``.
+          current_times: ``(T,)`` strictly increasing times of the layers of a ``(T, H, W, 2)``
+            current, in the scene's time unit, measured from the departure (the vehicle leaves
+            at time 0). Between layers the current is linear in time; before the first and
+            after the last the nearest layer holds. ``scene.current`` is then the current at
+            the departure.
 
         Returns:
           A :class:`Scene`.
@@ -81,7 +91,9 @@ class Scene(NamedTuple):
         pts = {}
         for name, p in (("start", start), ("goal", goal)):
             pts[name] = _validate_point(name, p, g, margin)
-        cur = _validate_current(current, g.shape)
+        series, times, cur = _validate_series(current, current_times, g.shape)
+        if cur is None:
+            cur = _validate_current(current, g.shape)
         try:
             speed = float(usv_speed)
         except (TypeError, ValueError) as e:
@@ -99,6 +111,8 @@ class Scene(NamedTuple):
             current=jnp.asarray(cur),
             usv_speed=jnp.asarray(speed, jnp.float32),
             movers=Movers(*(jnp.asarray(a) for a in mv)),
+            current_series=None if series is None else jnp.asarray(series),
+            current_times=None if times is None else jnp.asarray(times),
         )
 
     def replace(self, **kwargs) -> Scene:
@@ -125,6 +139,38 @@ def _validate_current(current, shape) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError("current: values must be finite (use 0 on land)")
     return arr
+
+
+def _validate_series(current, times, shape):
+    """``(series (T, H, W, 2), times (T,), current at time 0 (H, W, 2))`` for a current given
+    with ``times``, else ``(None, None, None)``.
+
+    A one-layer stack is the snapshot case (stored as ``current`` alone)."""
+    h, w = shape
+    if times is None:
+        a = None if current is None or isinstance(current, (tuple, list)) else current
+        if a is not None and getattr(a, "ndim", 0) == 4:
+            raise ValueError("current_times: a (T, H, W, 2) current needs its layer times")
+        return None, None, None
+    try:
+        t = np.asarray(times, np.float64).reshape(-1)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"current_times: expected (T,) numbers, got {times!r}") from e
+    arr = np.asarray(current, np.float32)
+    if arr.ndim != 4 or arr.shape[1:] != (h, w, 2) or arr.shape[0] != t.size:
+        raise ValueError(f"current: with current_times of {t.size} times, expected a "
+                         f"({t.size}, {h}, {w}, 2) array, got shape {arr.shape}")
+    if not np.all(np.isfinite(t)) or (t.size > 1 and not np.all(np.diff(t) > 0)):
+        raise ValueError("current_times: must be finite and strictly increasing")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError("current: values must be finite (use 0 on land)")
+    if t.size == 1:
+        return None, None, arr[0]
+    # The layer at the departure (time 0), linear in time, held outside the layers' span.
+    i = int(np.clip(np.searchsorted(t, 0.0, "right") - 1, 0, t.size - 2))
+    f = float(np.clip((0.0 - t[i]) / (t[i + 1] - t[i]), 0.0, 1.0))
+    now = ((1 - f) * arr[i] + f * arr[i + 1]).astype(np.float32)
+    return arr, t.astype(np.float32), now
 
 
 def _validate_movers(movers, grid) -> Movers:
@@ -281,6 +327,12 @@ def stack_scenes(scenes: Sequence[Scene]) -> Scene:
         raise ValueError(
             f"scenes: grids have different shapes {sorted(shapes)}; pad them to one shape "
             "with jaxabc.pad_scene(scene, shape) first")
+    timed = {s.current_series is None for s in scenes}
+    if len(timed) != 1:
+        raise ValueError("scenes: some scenes have a time-varying current and some a snapshot; "
+                         "stack scenes of one kind")
+    if False in timed and len({s.current_series.shape for s in scenes}) != 1:
+        raise ValueError("scenes: time-varying currents have different numbers of layers")
     # Scenes with different numbers of movers share a batch through masked padding slots.
     m = max(s.movers.pos.shape[0] for s in scenes)
     scenes = [s._replace(movers=Movers(*map(jnp.asarray, s.movers.pad(m)))) for s in scenes]
@@ -310,6 +362,12 @@ def pad_scene(scene: Scene, shape: tuple[int, int]) -> Scene:
     th, tw = shape
     cur = np.pad(np.asarray(scene.current), ((th - h, 0), (0, tw - w), (0, 0))) \
         if th >= h and tw >= w else None
+    times = None
+    if scene.current_series is not None and cur is not None:
+        cur = np.pad(np.asarray(scene.current_series),
+                     ((0, 0), (th - h, 0), (0, tw - w), (0, 0)))
+        times = np.asarray(scene.current_times)
     return Scene.from_grid(pad_grid(np.asarray(scene.grid), shape), np.asarray(scene.start),
                            np.asarray(scene.goal), margin=float(scene.margin), current=cur,
+                           current_times=times,
                            usv_speed=float(scene.usv_speed), movers=scene.movers)
