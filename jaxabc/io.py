@@ -283,3 +283,18 @@ def read_currents(source, *, time=0, depth=0, variables=None):
     from jaxabc import ocean
 
     return ocean.read_currents(source, time=time, depth=depth, variables=variables)
+
+
+# Scene and result files (JSON / GeoJSON) and grids from images: see jaxabc.formats.
+from jaxabc.formats import (  # noqa: E402
+    load_config,
+    load_result,
+    load_scene,
+    read_grid,
+    read_image,
+    save_result,
+    save_scene,
+)
+
+__all__ += ["load_config", "load_result", "load_scene", "read_grid", "read_image",
+            "save_result", "save_scene"]
