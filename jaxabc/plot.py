@@ -98,3 +98,119 @@ def rollout(scene, run, result=None, *, ax=None, title=None):
         ax.plot(*usv[k], "o", color="k", ms=4, label="closest approach")
     ax.legend(loc="upper right", fontsize=7)
     return ax
+
+
+def _arrival_cut(run) -> int:
+    """Steps up to and including arrival (after it the rollout repeats its final state)."""
+    usv = np.asarray(run.usv)
+    n = usv.shape[0]
+    if bool(run.reached):
+        at_goal = np.all(usv == usv[-1], -1)
+        n = n - int(np.argmax(~at_goal[::-1])) + 1 if not at_goal.all() else 1
+    return n
+
+
+def animate(scene, run, result=None, path="rollout.gif", *, dt: float = 0.1, fps: int = 12,
+            max_frames: int = 120, dpi: int = 80, title=None, progress: bool = False):
+    """Writes an animation of one :func:`jaxabc.simulate` rollout: the vehicle and its track,
+    the movers as discs of their radii, the planned path, and the avoidance rule in force.
+
+    Args:
+      scene: the unbatched :class:`jaxabc.Scene` that was simulated.
+      run: one :class:`jaxabc.Rollout` (index a vmapped one first).
+      result: the planned :class:`jaxabc.Result` (its path is drawn), or ``None``.
+      path: output file: ``.gif`` (Pillow) or ``.mp4`` (needs ``ffmpeg`` on the PATH).
+      dt: the time step the rollout was simulated with (for the clock shown).
+      fps: frames per second.
+      max_frames: at most this many frames (steps are subsampled evenly); the rollout is cut
+        at arrival.
+      dpi: resolution of the frames.
+      title: figure title (default: the outcome).
+      progress: show a progress bar while frames are rendered (:func:`jaxabc.progress.bar`).
+
+    Returns:
+      The path written, as a :class:`pathlib.Path`.
+
+    Raises:
+      ValueError: for an unknown file type, or ``.mp4`` without ffmpeg.
+
+    Examples:
+      A hand-made three-step rollout (usually it comes from ``jaxabc.simulate``):
+
+      >>> import pathlib, tempfile, numpy as np, jaxabc
+      >>> scene = jaxabc.Scene.from_grid(np.zeros((4, 4), bool), (0.5, 0.5), (3.5, 3.5))
+      >>> run = jaxabc.Rollout(usv=np.array([[1.5, 1.5], [2.5, 2.5], [3.5, 3.5]]),
+      ...     movers=np.zeros((3, 0, 2)), rule=np.array([0, 1, 0]), speed=np.ones(3),
+      ...     reached=True, collided=False, arrival_time=0.3, min_separation=np.inf,
+      ...     min_clearance=0.5)
+      >>> animate(scene, run, path=pathlib.Path(tempfile.mkdtemp()) / "run.gif").suffix
+      '.gif'
+    """
+    from pathlib import Path
+
+    import matplotlib.animation as manim
+    import matplotlib.patches as mpatches
+    import matplotlib.pyplot as plt
+
+    from jaxabc import progress as _progress
+    from jaxabc.avoidance import KEEP, RULES
+
+    out = Path(path)
+    suffix = out.suffix.lower()
+    if suffix == ".gif":
+        writer = manim.PillowWriter(fps=fps)
+    elif suffix == ".mp4":
+        if not manim.writers.is_available("ffmpeg"):
+            raise ValueError(f"path: writing {out.name} needs ffmpeg on the PATH; write a "
+                             ".gif instead")
+        writer = manim.FFMpegWriter(fps=fps)
+    else:
+        raise ValueError(f"path: expected a .gif or .mp4 file, got {out.name!r}")
+    if np.ndim(run.reached) != 0:
+        raise ValueError("run: expected one rollout; index a vmapped Rollout first (run[i])")
+    if max_frames < 2:
+        raise ValueError(f"max_frames: expected at least 2, got {max_frames!r}")
+
+    n = _arrival_cut(run)
+    usv = np.asarray(run.usv)[:n]
+    movers = np.asarray(run.movers)[:n]
+    rule = np.asarray(run.rule)[:n]
+    speed = np.asarray(run.speed)[:n]
+    mask = np.asarray(scene.movers.mask, bool)
+    radius = np.asarray(scene.movers.radius)
+    live = np.nonzero(mask)[0] if movers.ndim == 3 else np.zeros(0, int)
+    frames = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int))
+
+    ax = plot(scene, result, show_waypoints=False)
+    fig = ax.figure
+    ok = bool(run.reached) and not bool(run.collided)
+    fig.suptitle(title or ("reached the goal" if ok else
+                           "collided" if bool(run.collided) else "did not arrive"), fontsize=10)
+    track, = ax.plot([], [], "-", color="tab:green" if ok else "tab:red", lw=1.5)
+    acted, = ax.plot([], [], ".", color="tab:purple", ms=3, label="avoidance rule acting")
+    vehicle, = ax.plot([], [], "o", color="k", mfc="gold", ms=8, label="vehicle")
+    discs = [ax.add_patch(mpatches.Circle(movers[0, m], radius[m], color="tab:red", alpha=0.55))
+             for m in live]
+    label = ax.text(0.02, 0.02, "", transform=ax.transAxes, fontsize=9, family="monospace",
+                    bbox={"boxstyle": "round", "fc": "white", "alpha": 0.85})
+    ax.legend(loc="upper right", fontsize=7)
+
+    def draw(k):
+        track.set_data(usv[:k + 1, 0], usv[:k + 1, 1])
+        a = np.nonzero(rule[:k + 1] != KEEP)[0]
+        acted.set_data(usv[a, 0], usv[a, 1])
+        vehicle.set_data([usv[k, 0]], [usv[k, 1]])
+        for d, m in zip(discs, live, strict=True):
+            d.center = tuple(movers[k, m])
+        label.set_text(f"t = {k * dt:5.1f}  rule: {RULES[int(rule[k])]:<5}  "
+                       f"speed x{float(speed[k]):.2f}")
+        return [track, acted, vehicle, label, *discs]
+
+    anim = manim.FuncAnimation(fig, draw, frames=frames, blit=False)
+    try:
+        with _progress.bar(len(frames), enabled=progress, desc="animate", unit="frame") as bar:
+            anim.save(out, writer=writer, dpi=dpi,
+                      progress_callback=lambda i, total: bar.update(1))
+    finally:
+        plt.close(fig)
+    return out

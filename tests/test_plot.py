@@ -56,12 +56,17 @@ def test_plot_scene_only_on_given_axes(tiny_scene, tmp_path):
         plt.close(fig)
 
 
-def test_plot_rollout_draws_the_executed_track(tmp_path):
+@pytest.fixture(scope="module")
+def head_on():
     path = np.array([[2.0, 10.0], [18.0, 10.0]], np.float32)
     mv = jaxabc.Movers.constant_velocity([[12.0, 10.0]], [[-0.5, 0.0]], radius=0.3)
     scene = jaxabc.Scene.from_grid(np.zeros((20, 20), bool), (2.0, 10.0), (18.0, 10.0),
                                    movers=mv)
-    run = jaxabc.simulate(scene, path, key=jax.random.key(0), steps=300)
+    return scene, path, jaxabc.simulate(scene, path, key=jax.random.key(0), steps=300)
+
+
+def test_plot_rollout_draws_the_executed_track(head_on, tmp_path):
+    scene, _, run = head_on
     assert bool(run.reached)
     ax = jaxabc.plot.rollout(scene, run, title="head-on")
     try:
@@ -78,3 +83,25 @@ def test_plot_rollout_draws_the_executed_track(tmp_path):
         assert (tmp_path / "rollout.png").stat().st_size > 1000
     finally:
         plt.close(ax.figure)
+
+
+def test_animate_writes_a_gif_cut_at_arrival(head_on, tmp_path):
+    from PIL import Image
+
+    scene, path, run = head_on
+    n_arrive = int(round(float(run.arrival_time) / 0.1))
+    assert 100 < n_arrive < 300
+    # Cut at arrival: the steps after it repeat the final state.
+    assert abs(jaxabc.plot._arrival_cut(run) - n_arrive) <= 2
+    out = jaxabc.plot.animate(scene, run, None, tmp_path / "run.gif", max_frames=12, dpi=40)
+    with Image.open(out) as im:
+        assert im.n_frames == 12
+        first = np.asarray(im.convert("RGB"), float)
+        im.seek(im.n_frames - 1)
+        last = np.asarray(im.convert("RGB"), float)
+    assert np.abs(first - last).mean() > 0.5  # the vehicle and the mover moved
+    with pytest.raises(ValueError, match="gif or .mp4"):
+        jaxabc.plot.animate(scene, run, None, tmp_path / "run.avi")
+    batched = jax.tree_util.tree_map(lambda a: np.stack([a, a]), run)
+    with pytest.raises(ValueError, match="one rollout"):
+        jaxabc.plot.animate(scene, batched, None, tmp_path / "b.gif")
