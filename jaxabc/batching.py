@@ -122,9 +122,9 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
     """Runs ``fn(batch, keys, *shared, *static)`` over a batch of any size, chunked and sharded.
 
     Args:
-      fn: ``fn(batch, keys, *shared, *static) -> tree``, vmapped over the leading axis and independent
-        per element (element ``b`` of the output depends only on element ``b`` of the
-        inputs). A module-level function, so that compilations are reused between calls.
+      fn: ``fn(batch, keys, *shared, *static) -> tree``, vmapped over the leading axis and
+        independent per element (element ``b`` of the output depends only on element ``b``
+        of the inputs). A module-level function, so that compilations are reused between calls.
       batch: a pytree of arrays with leading axis ``B``.
       keys: ``(B,)`` PRNG keys (typed or raw ``uint32``).
       shared: pytrees of arrays passed whole to every chunk (traced, replicated across
