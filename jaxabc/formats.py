@@ -251,6 +251,10 @@ def scene_to_dict(scene, *, map_file=None, base=None) -> dict:
         grid_obj = {"file": mp.as_posix()}
     else:
         grid_obj = {"rows": _rows(grid)}
+    if getattr(scene, "current_series", None) is not None:
+        raise ValueError("scene: its current changes with time (current_series); the scene "
+                         "format holds one snapshot. Save the chart's file and departure "
+                         "instead, or replace(current_series=None, current_times=None)")
     cur = np.asarray(scene.current, np.float32)
     if not np.any(cur):
         current = None
