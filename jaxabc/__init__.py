@@ -15,7 +15,7 @@ from jaxabc import (
     scenes,
     smooth,
 )
-from jaxabc.avoidance import AvoidParams, Rollout, simulate
+from jaxabc.avoidance import AvoidParams, Rollout, simulate, simulate_batch
 from jaxabc.cost import CostParams, path_cost, path_length
 from jaxabc.currents import travel_time
 from jaxabc.movers import Movers
@@ -69,6 +69,7 @@ __all__ = [
     "scenes",
     "serial_to_xy",
     "simulate",
+    "simulate_batch",
     "smooth",
     "solve",
     "solve_batch",
