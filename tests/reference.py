@@ -593,3 +593,72 @@ def sail(path, field, speed, ds=0.01, max_crab=math.pi / 3):
         total += float(np.sum((length / n) / np.maximum(s, 1e-12)))
     ok = worst <= math.sin(max_crab) + 1e-6 and slowest > 0
     return (total if ok else math.inf), worst, slowest
+
+
+def chart_time(chart, path, speed, departure=0.0, km_step=0.25):
+    """Travel time in seconds along ``path (M, 2)`` given in a chart's own coordinates
+    (lon/lat degrees or x/y metres), computed on the file's data without the scene.
+
+    Lengths use the local WGS84 metric at each piece's own latitude (lon/lat charts) or plain
+    metres; the current is bilinear between the chart's water cells (land carries no weight)
+    and linear in time between its steps (held outside them), taken at the moment the vehicle
+    reaches each piece (``departure`` seconds after the first step); ground speed from the
+    heading correction ``s = c.e + sqrt(V^2 - (c x e)^2)``. Pieces are ``km_step`` km.
+    """
+    a_, f_ = 6378137.0, 1 / 298.257223563
+    e2 = f_ * (2 - f_)
+    xs, ys = chart.x, chart.y[::-1]  # ascending
+    u = chart.u[:, ::-1].astype(np.float64)
+    v = chart.v[:, ::-1].astype(np.float64)
+    water = np.isfinite(u[0])
+    u, v = np.nan_to_num(u), np.nan_to_num(v)
+    ts = np.asarray(chart.t_seconds, np.float64)
+
+    def cur(x, y, t):
+        gx = min(max((x - xs[0]) / (xs[1] - xs[0]), 0), xs.size - 1)
+        gy = min(max((y - ys[0]) / (ys[1] - ys[0]), 0), ys.size - 1)
+        i, j = min(int(gy), ys.size - 2), min(int(gx), xs.size - 2)
+        fy, fx = gy - i, gx - j
+        if ts.size > 1:
+            k = int(np.clip(np.searchsorted(ts, t, "right") - 1, 0, ts.size - 2))
+            ft = min(max((t - ts[k]) / (ts[k + 1] - ts[k]), 0.0), 1.0)
+            layers = ((k, 1 - ft), (k + 1, ft))
+        else:
+            layers = ((0, 1.0),)
+        out = np.zeros(2)
+        for kk, wt in layers:
+            num, den = np.zeros(2), 0.0
+            for ii, wy in ((i, 1 - fy), (i + 1, fy)):
+                for jj, wx in ((j, 1 - fx), (j + 1, fx)):
+                    wgt = wy * wx * water[ii, jj]
+                    num += wgt * np.array([u[kk, ii, jj], v[kk, ii, jj]])
+                    den += wgt
+            out += wt * (num / den if den > 0 else num)
+        return out
+
+    t = float(departure)
+    p = np.asarray(path, np.float64)
+    for a, b in zip(p[:-1], p[1:], strict=True):
+        if chart.kind == "lonlat":
+            mid = math.radians((a[1] + b[1]) / 2)
+            w = math.sqrt(1 - e2 * math.sin(mid) ** 2)
+            mx = a_ / w * math.cos(mid) * math.pi / 180
+            my = a_ * (1 - e2) / w ** 3 * math.pi / 180
+        else:
+            mx = my = 1.0
+        d = np.array([(b[0] - a[0]) * mx, (b[1] - a[1]) * my])
+        length = float(np.hypot(*d))
+        if length < 1e-6:
+            continue
+        e = d / length
+        n = max(2, int(math.ceil(length / 1000 / km_step)))
+        for k in range(n):
+            c = cur(*(a + (k + 0.5) / n * (b - a)), t)
+            cross = c[0] * e[1] - c[1] * e[0]
+            if abs(cross) >= speed:
+                return math.inf
+            s = c @ e + math.sqrt(speed ** 2 - cross ** 2)
+            if s <= 0:
+                return math.inf
+            t += length / n / s
+    return t - float(departure)

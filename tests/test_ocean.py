@@ -15,6 +15,11 @@ import jaxabc
 from jaxabc import currents, ocean
 from jaxabc import io as jio
 
+try:
+    from . import reference
+except ImportError:  # tests/ is not a package: pytest puts tests/ itself on sys.path
+    import reference
+
 xr = pytest.importorskip("xarray")
 
 CURRENTS = Path(__file__).resolve().parents[2] / "shared" / "data" / "currents"
@@ -271,7 +276,7 @@ def test_time_varying_travel_time_matches_reference():
                                rtol=1e-5, atol=1e-6)
     path = jnp.asarray([[0.5, 0.5], [3.0, 4.0], [6.5, 5.5]])
     got = float(travel_time(path, s, samples=4, extra=120))
-    want = reference_time(path, series, times, 1.0)
+    want = reference_time(path, series, times, 1.0, ds=0.01)
     assert got == pytest.approx(want, rel=2e-3)
     # A stack of identical layers sails like the snapshot.
     same = jaxabc.Scene.from_grid(np.zeros((h, w), bool), (0.5, 0.5), (6.5, 5.5),
@@ -305,3 +310,61 @@ def test_shared_files_open():
     b = jio.read_currents(GLBY)  # NetCDF3, undecodable 'tau'
     assert b.shape == (33, 18) and not b.land.any() and 1.5 < np.nanmax(b.speed_at(0)) < 1.6
     assert str(b.times[0]).startswith("2019-03-07T15")
+
+
+@pytest.mark.skipif(not GOM.exists(), reason="shared HYCOM data not available")
+def test_gulf_of_mexico_plans(small_cfg):
+    chart = jio.read_currents(GOM)
+    start, goal, speed = (-96.3, 21.1), (-97.6, 22.9), 0.5
+    scene = chart.scene(start, goal, usv_speed=speed, margin=0.2 * chart.cell_size())
+    runs = {}
+    for objective in ("length", "time"):
+        r = jaxabc.solve(scene, config=small_cfg.replace(objective=objective))
+        assert bool(r.feasible)
+        path = chart.to_geo(np.asarray(r.path, np.float64))
+        np.testing.assert_allclose(path[0], start, atol=1e-5)
+        np.testing.assert_allclose(path[-1], goal, atol=1e-5)
+        # never in a land/no-data cell of the file's own mask (dense sampling)
+        dense = np.concatenate([np.linspace(a, b, 50) for a, b in zip(path[:-1], path[1:],
+                                                                     strict=True)])
+        assert not chart.on_land(dense).any()
+        hours = chart.seconds(float(r.travel_time)) / 3600
+        ref = reference.chart_time(chart, path, speed) / 3600
+        assert hours == pytest.approx(ref, rel=0.02)
+        runs[objective] = hours
+    assert runs["time"] <= runs["length"]
+
+
+def test_plot_chart(tmp_path):
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jaxabc import plot
+
+    c = jio.read_currents(write(lonlat_ds(land=((0, 0), (1, 1))), tmp_path / "p.nc"))
+    ax = plot.chart(c, title="t")
+    ax.figure.canvas.draw()
+    labels = [t.get_text() for t in ax.get_xticklabels() + ax.get_yticklabels()]
+    assert any("°W" in s for s in labels) and any("°N" in s for s in labels)
+    assert len(ax.images) == 2 and len(ax.collections) == 1  # speed, land; arrows
+    plt.close(ax.figure)
+
+
+def test_solve_in_a_time_varying_current(small_cfg):
+    from conftest import tiny_grid
+
+    g = tiny_grid()
+    h, w = g.shape
+    xx = np.arange(w) + 0.5
+    # An eastward current that turns westward over the voyage.
+    layers = np.zeros((3, h, w, 2), np.float32)
+    layers[..., 0] = np.array([0.6, 0.0, -0.6])[:, None, None] * np.sin(xx / w * np.pi)
+    times = np.array([0.0, 8.0, 16.0], np.float32)
+    s = jaxabc.Scene.from_grid(g, (0.5, 7.5), (7.5, 0.5), current=layers, current_times=times)
+    r = jaxabc.solve(s, config=small_cfg.replace(objective="time"))
+    assert bool(r.feasible)
+    want = reference_time(np.asarray(r.path), layers, times, 1.0, ds=0.01)
+    assert float(r.travel_time) == pytest.approx(want, rel=0.02)
