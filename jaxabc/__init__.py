@@ -2,6 +2,7 @@
 
 from jaxabc import (
     avoidance,
+    batching,
     clearance,
     colony,
     cost,
@@ -9,6 +10,7 @@ from jaxabc import (
     gridsearch,
     io,
     movers,
+    ocean,
     progress,
     scenes,
     smooth,
@@ -17,7 +19,7 @@ from jaxabc.avoidance import AvoidParams, Rollout, simulate, simulate_batch
 from jaxabc.cost import CostParams, path_cost, path_length
 from jaxabc.currents import travel_time
 from jaxabc.movers import Movers
-from jaxabc.planner import Config, Result, solve, solve_batch
+from jaxabc.planner import Config, Params, Result, solve, solve_batch
 from jaxabc.scene import (
     Scene,
     pad_grid,
@@ -29,25 +31,39 @@ from jaxabc.scene import (
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):
+    # jaxabc.plot on first use: matplotlib stays out of `import jaxabc`.
+    if name == "plot":
+        import importlib
+
+        return importlib.import_module("jaxabc.plot")
+    raise AttributeError(f"module 'jaxabc' has no attribute {name!r}")
+
+
 __all__ = [
     "AvoidParams",
     "Config",
     "CostParams",
     "Movers",
+    "Params",
     "Result",
     "Rollout",
     "Scene",
     "clearance",
     "colony",
     "avoidance",
+    "batching",
     "cost",
     "currents",
     "gridsearch",
     "io",
     "movers",
+    "ocean",
     "pad_grid",
     "pad_scene",
     "path_cost",
+    "plot",
     "path_length",
     "progress",
     "scenes",

@@ -15,6 +15,7 @@ useful gradient everywhere near and inside obstacles.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import jax
@@ -28,7 +29,14 @@ OBJECTIVES = ("length", "time", "energy")
 
 
 class CostParams(NamedTuple):
-    """Numbers of the path cost (static; part of :class:`jaxabc.Config`)."""
+    """Settings and numbers of the path cost.
+
+    ``samples``, ``objective``, ``currents`` and ``movers`` shape the computation (Python
+    values). The other fields are numbers and may be (traced) arrays: the planner builds its
+    ``CostParams`` inside jit from :class:`jaxabc.Params`, so they can change without
+    recompiling. These defaults are the planner's too (``Config`` and ``Params`` take them
+    from here).
+    """
 
     weight: float = 100.0  # penalty per cell of path length and cell of violation depth
     buffer: float = 0.05  # extra clearance beyond the margin that the penalty asks for
@@ -81,29 +89,34 @@ def sdf_lookup(points, sdf, height, corners=None):
     return top + fv * (bot - top)
 
 
-def _static_terms(a, b, scene: Scene, params: CostParams, corners):
+def _static_terms(a, b, scene: Scene, params: CostParams, corners, t0=None):
     """Objective part, static-obstacle and current penalties, and duration of segments.
+
+    With a time-varying current, ``a -> b`` are consecutive segments along axis -2 (the
+    first starting at ``t0``, default the departure) so that each piece meets the current
+    of the moment the vehicle passes it (:func:`jaxabc.currents.chain_motion`).
 
     Returns:
       ``(cost (...), duration (...), sample points (..., samples, 2), length (...))``.
     """
-    d = b - a
-    # sqrt with a floor keeps the gradient finite for zero-length segments.
-    length = jnp.sqrt(jnp.sum(d * d, -1) + 1e-12)
-    t = (jnp.arange(params.samples, dtype=a.dtype) + 0.5) / params.samples
-    pts = a[..., None, :] + t[:, None] * d[..., None, :]
+    length, e, pts = _cur.sample_segments(a, b, params.samples)
     sd = sdf_lookup(pts, scene.sdf, scene.grid.shape[-2], corners)
     viol = jax.nn.relu(scene.margin + params.buffer - sd)
     cost = params.weight * length * jnp.mean(viol, -1)
     speed = scene.usv_speed
     needs_motion = params.currents or params.objective != "length"
     if needs_motion:
-        e = d / length[..., None]
-        c = _cur.current_at(pts, scene.current)
-        s, sin_crab, _ = _cur.motion(e[..., None, :], c, speed)
+        clock = "ground" if params.objective == "energy" else "sail"
+        m = _cur.chain_motion(a, b, scene, params.samples, clock=clock, t0=t0)
+        if clock == "ground" and _cur.timed(scene):
+            # Duration and the crab/stall penalty follow the sailing schedule, the energy
+            # the constant-ground-speed clock (the same in a snapshot current).
+            m_sail = _cur.chain_motion(a, b, scene, params.samples, t0=t0)
+        else:
+            m_sail = m
+        s, sin_crab = m_sail.ground_speed, m_sail.sin_crab
         floor = _cur.MIN_SPEED_FRACTION * speed
-        s_safe = jnp.where(jnp.isfinite(s), jnp.maximum(s, floor), floor)
-        duration = length * jnp.mean(1.0 / s_safe, -1)
+        duration = m_sail.duration
         bad = (jax.nn.relu(sin_crab - jnp.sin(params.max_crab))
                + jax.nn.relu(floor - jnp.where(jnp.isfinite(s), s, -speed)) / speed)
         cost = cost + params.current_weight * length * jnp.mean(bad, -1)
@@ -114,9 +127,7 @@ def _static_terms(a, b, scene: Scene, params: CostParams, corners):
     elif params.objective == "time":
         cost = cost + duration
     else:  # energy: constant ground speed `speed`, through-water velocity speed*e - c
-        vtw = speed * e[..., None, :] - c
-        p3 = jnp.sum(vtw * vtw, -1) ** 1.5
-        cost = cost + length * jnp.mean(p3, -1) / speed
+        cost = cost + _cur.energy_work(m, speed) / speed
     return cost, duration, pts, length
 
 
@@ -146,7 +157,8 @@ def segment_terms(a, b, scene: Scene, params: CostParams | None = None, corners=
       scene: an unbatched :class:`Scene`.
       params: cost numbers.
       corners: optional ``sdf_corners(scene.sdf)``, precomputed.
-      t0: ``(...)`` time at which each segment starts (for the mover penalty); default 0.
+      t0: ``(...)`` time at which each segment starts (for the mover penalty and a
+        time-varying current); default 0.
       active: ``(M,)`` bool, movers that take part (default: all live movers).
 
     Returns:
@@ -154,7 +166,13 @@ def segment_terms(a, b, scene: Scene, params: CostParams | None = None, corners=
       penalties, and the time the vehicle needs for the segment.
     """
     params = CostParams() if params is None else params
-    cost, duration, pts, length = _static_terms(a, b, scene, params, corners)
+    if _cur.timed(scene):  # each segment its own chain, starting at its t0
+        cost, duration, pts, length = _static_terms(a[..., None, :], b[..., None, :], scene,
+                                                    params, corners, t0)
+        cost, duration, pts, length = cost[..., 0], duration[..., 0], pts[..., 0, :, :], \
+            length[..., 0]
+    else:
+        cost, duration, pts, length = _static_terms(a, b, scene, params, corners)
     if _uses_movers(scene, params):
         t0 = jnp.zeros(length.shape, a.dtype) if t0 is None else t0
         cost = cost + _mover_penalty(pts, length, duration, t0, scene, params, active)
@@ -188,6 +206,75 @@ def polygon(waypoints, scene: Scene):
     return jnp.concatenate([s, waypoints, g], -2)
 
 
+class PathObjective(NamedTuple):
+    """The path cost as a colony objective over flat sources ``x (S, 2K)`` (a
+    :class:`jaxabc.colony.Objective`).
+
+    ``full(x) -> (cost (S,), segment costs (S, K + 1))``; ``partial(x, dims, seg)``
+    re-evaluates sources of which only waypoint ``dims // 2`` moved, from the segment costs
+    ``seg`` of the sources they came from: only the two segments at that waypoint change.
+    """
+
+    full: Callable
+    partial: Callable
+
+
+def path_objective(scene: Scene, params: CostParams | None = None, *, waypoints: int,
+                   active=None) -> PathObjective:
+    """The incremental path objective of ``waypoints`` (``K``) interior waypoints.
+
+    With a time-parameterised mover penalty (``params.movers`` and a scene with movers), or
+    a current that changes with time, a move shifts the timing of every later segment, so
+    ``partial`` re-evaluates the whole polygon.
+
+    Args:
+      scene: an unbatched :class:`Scene`.
+      params: cost settings and numbers.
+      waypoints: ``K`` (static).
+      active: ``(M,)`` bool, movers that take part (default: all live movers).
+
+    Examples:
+      >>> import jax.numpy as jnp, jaxabc
+      >>> scene = jaxabc.scenes.paper(1)
+      >>> ob = jaxabc.cost.path_objective(scene, waypoints=4)
+      >>> x = jnp.linspace(scene.start, scene.goal, 6)[1:-1].reshape(1, 8)
+      >>> c, seg = ob.full(x)
+      >>> c2, _ = ob.partial(x.at[0, 2].add(1.0), jnp.array([2]), seg)
+      >>> bool(jnp.allclose(c2, ob.full(x.at[0, 2].add(1.0))[0]))
+      True
+    """
+    params = CostParams() if params is None else params
+    k = waypoints
+    corners = sdf_corners(scene.sdf)
+
+    def full(x):
+        poly = polygon(x.reshape(x.shape[0], k, 2), scene)
+        seg, _ = polygon_terms(poly, scene, params, corners, active)  # (S, K + 1)
+        return jnp.sum(seg, -1), seg
+
+    # A current that changes with time: moving one waypoint changes when every later
+    # segment is sailed, so that case re-evaluates the whole polygon too.
+    timed_current = _cur.timed(scene) and (params.currents or params.objective != "length")
+    if _uses_movers(scene, params) or timed_current:
+        return PathObjective(full, lambda x, dims, aux: full(x))
+
+    def partial(x, dims, seg):
+        s = x.shape[0]
+        poly = polygon(x.reshape(s, k, 2), scene)
+        v = dims // 2 + 1  # polygon vertex that moved
+        rows = jnp.arange(s)
+        prev, here, nxt = poly[rows, v - 1], poly[rows, v], poly[rows, v + 1]
+        c, _ = segment_terms(jnp.stack([prev, here], 1), jnp.stack([here, nxt], 1), scene,
+                             params, corners)
+        # Select rather than scatter: much cheaper on CPU for these small rows.
+        col = jnp.arange(k + 1)[None, :]
+        seg = jnp.where(col == (v - 1)[:, None], c[:, :1],
+                        jnp.where(col == v[:, None], c[:, 1:], seg))
+        return jnp.sum(seg, -1), seg
+
+    return PathObjective(full, partial)
+
+
 def path_cost(waypoints, scene: Scene, params: CostParams | None = None):
     """Differentiable cost of the path ``start -> waypoints -> goal``.
 
@@ -207,8 +294,14 @@ def path_cost(waypoints, scene: Scene, params: CostParams | None = None):
       >>> bool(jaxabc.path_cost(w, scene) > jnp.linalg.norm(scene.goal - scene.start))
       True
     """
-    poly = polygon(jnp.asarray(waypoints, jnp.result_type(float)), scene)
-    return jnp.sum(polygon_terms(poly, scene, params)[0], -1)
+    w = jnp.asarray(waypoints, jnp.result_type(float))
+    if w.ndim < 2 or w.shape[-1] != 2:
+        raise ValueError(f"waypoints: expected (K, 2) (or (..., K, 2)) interior waypoints, got "
+                         f"shape {w.shape}; reshape flat colony sources with x.reshape(-1, K, 2)")
+    if scene.grid.ndim != 2:
+        raise ValueError(f"scene: expected one scene with a (H, W) grid, got grid shape "
+                         f"{scene.grid.shape}; use jax.vmap for a batch")
+    return jnp.sum(polygon_terms(polygon(w, scene), scene, params)[0], -1)
 
 
 def path_length(path):

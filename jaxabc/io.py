@@ -1,6 +1,8 @@
-"""Readers for the MovingAI grid path-finding benchmark (``.map`` and ``.scen`` files).
+"""Readers: the MovingAI grid path-finding benchmark (``.map`` and ``.scen`` files) and ocean
+currents (NetCDF, :func:`read_currents`).
 
-Pure Python and numpy; nothing here needs JAX. The MovingAI format
+Pure Python and numpy; nothing here needs JAX. :func:`read_currents` needs the optional
+``ocean`` extra (xarray with h5netcdf/scipy), imported only when it is called. The MovingAI format
 (https://movingai.com/benchmarks/formats.html):
 
 * ``.map``: four header lines ``type octile``, ``height H``, ``width W``, ``map``, then ``H``
@@ -25,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["PASSABLE", "BLOCKED", "Scenario", "read_map", "read_scen"]
+__all__ = ["PASSABLE", "BLOCKED", "Scenario", "read_currents", "read_map", "read_scen"]
 
 #: Map characters that are free (passable) cells.
 PASSABLE = frozenset(".GS")
@@ -67,7 +69,8 @@ def _lines(path) -> tuple[str, list[str]]:
     """The file's name for messages and its lines without line endings (``\\r`` stripped)."""
     p = Path(os.fspath(path))
     try:
-        text = p.read_text(encoding="utf-8", errors="strict")
+        # utf-8-sig: a byte-order mark that some editors write is not part of line 1.
+        text = p.read_text(encoding="utf-8-sig", errors="strict")
     except UnicodeDecodeError as e:
         raise ValueError(f"{p}: not a text file ({e})") from e
     return str(p), [line.rstrip("\r") for line in text.split("\n")]
@@ -95,7 +98,8 @@ def read_map(path) -> np.ndarray:
     Returns:
       ``(H, W)`` numpy bool array indexed ``grid[row, col]``, True = blocked, row 0 at the top
       (the file's first map row). ``.``, ``G`` and ``S`` are free; ``@``, ``O``, ``T`` and
-      ``W`` are blocked.
+      ``W`` are blocked. A UTF-8 byte-order mark is ignored, and a file that starts with
+      the ``height`` (or ``width``) line, without ``type octile``, is read as an octile map.
 
     Raises:
       ValueError: naming the file and line for a missing or garbled header, a height or width
@@ -113,10 +117,19 @@ def read_map(path) -> np.ndarray:
     name, lines = _lines(path)
     while lines and not lines[-1].strip():  # trailing blank lines / final newline
         lines.pop()
+    # Some map files leave out the 'type octile' line: read them as octile maps.
+    skip = 0
+    if lines and lines[0].split() and lines[0].split()[0].lower() in ("height", "width"):
+        lines = ["type octile"] + lines
+        skip = 1
+
+    def at(i):  # "name, line N" for lines[i], numbered as in the file
+        return f"{name}, line {i + 1 - skip}"
+
     if len(lines) < 4:
         raise ValueError(
             f"{name}: header incomplete: expected 4 lines 'type octile', 'height H', "
-            f"'width W', 'map', found {len(lines)} line(s)")
+            f"'width W', 'map', found {len(lines) - skip} line(s)")
     first = lines[0].split()
     if len(first) != 2 or first[0].lower() != "type":
         raise ValueError(f"{name}, line 1: expected 'type octile', got {lines[0]!r}")
@@ -127,20 +140,20 @@ def read_map(path) -> np.ndarray:
     for i in (1, 2):
         key = lines[i].split()[0].lower() if lines[i].split() else ""
         if key not in ("height", "width") or key in dims:
-            raise ValueError(f"{name}, line {i + 1}: expected 'height H' and 'width W' on lines "
-                             f"2 and 3, got {lines[i]!r}")
-        dims[key] = _header_int(name, f"{name}, line {i + 1}", lines[i], key)
+            raise ValueError(f"{at(i)}: expected 'height H' and 'width W' after the type "
+                             f"line, got {lines[i]!r}")
+        dims[key] = _header_int(name, at(i), lines[i], key)
     if lines[3].strip().lower() != "map":
-        raise ValueError(f"{name}, line 4: expected 'map' before the rows, got {lines[3]!r}")
+        raise ValueError(f"{at(3)}: expected 'map' before the rows, got {lines[3]!r}")
     h, w = dims["height"], dims["width"]
     rows = lines[4:]
     if len(rows) != h:
         raise ValueError(
-            f"{name}, line {5 + min(len(rows), h)}: header says height {h} but the file has "
+            f"{at(4 + min(len(rows), h))}: header says height {h} but the file has "
             f"{len(rows)} map row(s)")
     grid = np.empty((h, w), dtype=bool)
     for r, row in enumerate(rows):
-        lineno = r + 5
+        lineno = r + 5 - skip
         row = row.rstrip()
         if len(row) != w:
             raise ValueError(f"{name}, line {lineno}: map row {r} has {len(row)} characters, "
@@ -240,3 +253,59 @@ def read_scen(path) -> list[Scenario]:
             continue
         out.append(_parse_scen_row(name, i, line))
     return out
+
+
+def read_currents(source, *, time=0, depth=0, variables=None):
+    """Reads ocean currents (HYCOM, Copernicus Marine, ROMS-like projected grids) into a chart.
+
+    Velocities are found by CF ``standard_name`` first (``eastward_sea_water_velocity`` /
+    ``northward_sea_water_velocity``, the ``surface_`` forms, ``x_``/``y_sea_water_velocity``
+    on projected grids), then by the usual names (``water_u``/``water_v``, ``uo``/``vo``,
+    ``u``/``v``). Packed values (``scale_factor``, ``_FillValue``) are unpacked; NaN, fill
+    values and a land-mask variable mark land. Times that xarray cannot decode (HYCOM GLBy's
+    ``hours since analysis``) are read raw; the time between steps comes from the unit word.
+
+    Args:
+      source: a file path (NetCDF4/HDF5 or NetCDF3) or an ``xarray.Dataset``.
+      time: time-step index (default 0), a ``slice`` of steps, or ``None`` for every step
+        (a chart with several steps gives scenes whose current changes with time).
+      depth: depth-level index (default 0, the first level: the surface in HYCOM and
+        Copernicus files; ``chart.depth`` reports the level read).
+      variables: ``(u_name, v_name)`` to override the search.
+
+    Returns:
+      A :class:`jaxabc.ocean.Chart`: ``u``, ``v`` (m/s), ``land``, ``kind``, cell size,
+      ``times``; ``chart.scene(start, goal, usv_speed=...)`` builds a scene.
+
+    Raises:
+      ImportError: xarray is not installed (``pip install 'jaxabc[ocean]'``).
+      ValueError: no velocity variables (the message lists the file's variables), no water,
+        irregular or missing coordinates, an index out of range.
+
+    Examples:
+      >>> import numpy as np, xarray as xr
+      >>> ds = xr.Dataset({"uo": (("lat", "lon"), np.full((3, 4), 0.1)),
+      ...                  "vo": (("lat", "lon"), np.zeros((3, 4)))},
+      ...                 coords={"lat": [10.0, 10.1, 10.2], "lon": [50.0, 50.1, 50.2, 50.3]})
+      >>> chart = read_currents(ds)
+      >>> chart.kind, chart.shape, round(chart.dy, -1)
+      ('lonlat', (3, 4), 11060.0)
+    """
+    from jaxabc import ocean
+
+    return ocean.read_currents(source, time=time, depth=depth, variables=variables)
+
+
+# Scene and result files (JSON / GeoJSON) and grids from images: see jaxabc.formats.
+from jaxabc.formats import (  # noqa: E402
+    load_config,
+    load_result,
+    load_scene,
+    read_grid,
+    read_image,
+    save_result,
+    save_scene,
+)
+
+__all__ += ["load_config", "load_result", "load_scene", "read_grid", "read_image",
+            "save_result", "save_scene"]

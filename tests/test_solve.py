@@ -3,8 +3,8 @@ geometry, optimality bounds, determinism, batching, tracing and argument validat
 
 from __future__ import annotations
 
+import contextlib
 import math
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -17,10 +17,6 @@ try:
     from . import reference as ref
 except ImportError:  # tests/ is not a package: pytest puts tests/ itself on sys.path
     import reference as ref
-
-# The module that defines solve (it holds the trace counter).
-solve_mod = sys.modules[jaxabc.solve.__module__]
-
 
 def _np(tree):
     return jax.tree_util.tree_map(np.asarray, tree)
@@ -240,28 +236,82 @@ def test_solve_batch_default_keys(batch_inputs, small_cfg):
 # --------------------------------------------------------------------------------------------
 
 
+@contextlib.contextmanager
+def count_traces(fun_name):
+    """Counts the times jax traces a function named ``fun_name`` for compilation (jax's own
+    compile events)."""
+    box = [0]
+
+    def listener(event, duration, **kw):
+        del duration
+        if event == "/jax/core/compile/jaxpr_trace_duration" and kw.get("fun_name") == fun_name:
+            box[0] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield box
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)
+
+
 def test_solve_traces_once_per_config_and_shape(tiny_scene, paper_results, small_cfg):
     cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none")
     other = jaxabc.Scene.from_grid(np.asarray(tiny_scene.grid), start=(1.5, 6.5),
                                    goal=(6.5, 1.5), margin=0.2)
-    n0 = solve_mod._TRACES["solve"]
-    r1 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(1), config=cfg))
-    assert solve_mod._TRACES["solve"] == n0 + 1
-    r2 = _np(jaxabc.solve(other, key=jax.random.key(2), config=cfg))
-    r3 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(3), config=jaxabc.Config(
-        num_sources=4, waypoints=2, iterations=3, smooth="none")))  # equal, not identical
-    assert solve_mod._TRACES["solve"] == n0 + 1
-    # smooth="none": the path is the waypoint polygon.
-    np.testing.assert_array_equal(r1.path, r1.waypoints)
-    assert r1.waypoints.shape == (4, 2) and r1.history.shape == (3,)
-    np.testing.assert_array_equal(r2.path[0], [1.5, 6.5])
-    assert not np.array_equal(r1.waypoints, r3.waypoints)
-    # A different grid shape traces again ...
-    jaxabc.solve(jaxabc.pad_scene(tiny_scene, (9, 8)), key=jax.random.key(1), config=cfg)
-    assert solve_mod._TRACES["solve"] == n0 + 2
-    # ... while a (config, shape) pair compiled earlier (by the paper_results fixture) does not.
-    jaxabc.solve(jaxabc.scenes.paper(3), key=jax.random.key(9), config=small_cfg)
-    assert solve_mod._TRACES["solve"] == n0 + 2
+    with count_traces("_solve") as n:
+        r1 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(1), config=cfg))
+        assert n[0] == 1
+        r2 = _np(jaxabc.solve(other, key=jax.random.key(2), config=cfg))
+        r3 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(3), config=jaxabc.Config(
+            num_sources=4, waypoints=2, iterations=3, smooth="none")))  # equal, not identical
+        # Numbers are traced: another weight, noise, spread or limit does not recompile ...
+        r4 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(1), config=cfg.replace(
+            penalty_weight=3.0, init_noise=0.1, smooth_spread=0.2, limit=2, max_crab=1.0)))
+        assert n[0] == 1
+        # ... and gives what the same numbers passed as params give.
+        r5 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(1), config=cfg,
+                              params=cfg.replace(penalty_weight=3.0, init_noise=0.1,
+                                                 smooth_spread=0.2, limit=2,
+                                                 max_crab=1.0).params))
+        assert n[0] == 1
+        # smooth="none": the path is the waypoint polygon.
+        np.testing.assert_array_equal(r1.path, r1.waypoints)
+        assert r1.waypoints.shape == (4, 2) and r1.history.shape == (3,)
+        np.testing.assert_array_equal(r2.path[0], [1.5, 6.5])
+        assert not np.array_equal(r1.waypoints, r3.waypoints)
+        assert not np.array_equal(r1.history, r4.history)
+        np.testing.assert_array_equal(r4.waypoints, r5.waypoints)
+        # A different grid shape traces again ...
+        jaxabc.solve(jaxabc.pad_scene(tiny_scene, (9, 8)), key=jax.random.key(1), config=cfg)
+        assert n[0] == 2
+        # ... while a (structure, shape) pair compiled earlier (by paper_results) does not.
+        jaxabc.solve(jaxabc.scenes.paper(3), key=jax.random.key(9), config=small_cfg)
+        assert n[0] == 2
+
+
+def test_vmapped_penalty_weight_sweep(tiny_scene):
+    """32 penalty weights in one vmapped call; each element equals its own solve, and the
+    cost reported is the cost under that element's weight."""
+    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none")
+    weights = jnp.linspace(0.0, 310.0, 32)
+    sweep = cfg.params.sweep(penalty_weight=weights)
+    assert sweep.limit.shape == (32,) and sweep.guide.shape == (32,)
+    key = jax.random.key(1)
+    rs = _np(jax.vmap(lambda p: jaxabc.solve(tiny_scene, key=key, config=cfg, params=p))(
+        sweep))
+    assert rs.cost.shape == (32,) and rs.waypoints.shape == (32, 4, 2)
+    for i in (0, 31):
+        one = _np(jaxabc.solve(tiny_scene, key=key, config=cfg.replace(
+            penalty_weight=float(weights[i]))))
+        np.testing.assert_allclose(rs.waypoints[i], one.waypoints, atol=1e-5)
+        want = jaxabc.path_cost(jnp.asarray(rs.waypoints[i, 1:-1]), tiny_scene,
+                                cfg.replace(penalty_weight=float(weights[i])).cost_params)
+        assert float(rs.cost[i]) == pytest.approx(float(want), rel=1e-4)
+    # The weight matters: weight 0 ignores obstacles, so its polygon cuts through the wall
+    # at least as often as the heaviest one does.
+    g = np.asarray(tiny_scene.grid)
+    clear = [ref.polyline_clearance(g, rs.waypoints[i].astype(np.float64)) for i in (0, 31)]
+    assert clear[0] <= clear[1]
 
 
 # --------------------------------------------------------------------------------------------
@@ -311,6 +361,98 @@ def test_solve_rejects_non_scene(small_cfg, tiny_scene):
         jaxabc.solve(tiny_scene, config={"iterations": 3})
     with pytest.raises(TypeError, match="scene"):
         jaxabc.solve_batch(np.zeros((2, 8, 8), bool), config=small_cfg)
+
+
+def test_config_accepts_numpy_scalars():
+    a = jaxabc.Config(iterations=np.int64(5), num_sources=np.int32(8),
+                      penalty_weight=np.float32(3.0), limit=np.int16(4))
+    b = jaxabc.Config(iterations=5, num_sources=8, penalty_weight=3.0, limit=4)
+    assert a == b and hash(a) == hash(b) and type(a.iterations) is int
+    assert a.abandon_limit == 4
+
+
+@pytest.mark.parametrize("field, value, error, match", [
+    ("iterations", 10**12, ValueError, "more than the supported"),
+    ("waypoints", 10**6, ValueError, "more than the supported"),
+    ("num_sources", 10**7, ValueError, "more than the supported"),
+    ("smooth_spread", "0.2", TypeError, "expected a number"),
+    ("penalty_weight", None, TypeError, "expected a number"),
+    ("init_noise", True, TypeError, "expected a number"),
+    ("max_crab", 1j, TypeError, "expected a number"),
+    ("smooth", 3, ValueError, "is not one of"),
+])
+def test_config_names_the_field(field, value, error, match):
+    with pytest.raises(error, match=rf"Config\.{field}: .*{match}"):
+        jaxabc.Config(**{field: value})
+
+
+def test_config_rejects_oversized_colony_and_iabc_options_under_abc():
+    with pytest.raises(ValueError, match="num_sources \\* \\(waypoints \\+ 1\\)"):
+        jaxabc.Config(num_sources=4096, waypoints=4096)
+    with pytest.raises(ValueError, match="Config.guide: applies to variant='iabc' only"):
+        jaxabc.Config(guide=2.0)
+    with pytest.raises(ValueError, match="Config.mover_weight"):
+        jaxabc.Config(variant="iabc", mover_weight=3.0).replace(variant="abc")
+    assert jaxabc.Config(variant="iabc", guide=2.0).params.guide == 2.0
+
+
+def test_params_are_the_config_numbers():
+    cfg = jaxabc.Config(penalty_weight=7.0, limit=5, smooth_spread=0.25)
+    p = cfg.params
+    assert isinstance(p, jaxabc.Params) and p._fields == jaxabc.planner.NUMBERS
+    assert float(p.penalty_weight) == 7.0 and int(p.limit) == 5
+    assert float(p.smooth_spread) == 0.25 and p.limit.dtype == jnp.int32
+    # One source of defaults: Config, Params and CostParams agree.
+    d, c = jaxabc.Config(), jaxabc.CostParams()
+    for name in jaxabc.planner.NUMBERS[:-1]:
+        assert getattr(d, name) == getattr(jaxabc.Params(), name), name
+    assert (d.penalty_weight, d.penalty_buffer, d.penalty_samples, d.max_crab) == (
+        c.weight, c.buffer, c.samples, c.max_crab)
+    assert cfg.structure == jaxabc.Config() and hash(cfg.structure) == hash(jaxabc.Config())
+    with pytest.raises(ValueError, match="Params.sweep: unknown"):
+        p.sweep(weight=jnp.ones(3))
+    with pytest.raises(ValueError, match="Params.sweep: expected 1-D arrays of one length"):
+        p.sweep(penalty_weight=jnp.ones(3), guide=jnp.ones(2))
+
+
+def test_solve_names_bad_keys_and_params(tiny_scene, small_cfg):
+    stacked = jaxabc.stack_scenes([tiny_scene, tiny_scene])
+    with pytest.raises(TypeError, match=r"key: expected a JAX PRNG key such as jax.random.key"):
+        jaxabc.solve(tiny_scene, key=0, config=small_cfg)
+    with pytest.raises(TypeError, match="key: expected a JAX PRNG key"):
+        jaxabc.solve(tiny_scene, key=np.zeros(2, np.float32), config=small_cfg)
+    with pytest.raises(ValueError, match="key: expected one key"):
+        jaxabc.solve(tiny_scene, key=jax.random.split(jax.random.key(0), 2), config=small_cfg)
+    with pytest.raises(TypeError, match="keys: got a Config"):
+        jaxabc.solve_batch(stacked, small_cfg)
+    with pytest.raises(TypeError, match="config: expected a jaxabc.Config"):
+        jaxabc.solve_batch(stacked, config={"iterations": 3})
+    with pytest.raises(ValueError, match=r"keys: expected 2 keys, jax.random.split"):
+        jaxabc.solve_batch(stacked, jax.random.split(jax.random.key(0), 3), small_cfg)
+    with pytest.raises(ValueError, match="keys: expected 2 keys"):
+        jaxabc.solve_batch(stacked, jax.random.key(0), small_cfg)
+    with pytest.raises(ValueError, match="keys: expected 2 keys"):
+        jaxabc.solve_batch(stacked, jax.random.PRNGKey(0), small_cfg)
+    with pytest.raises(TypeError, match="params: expected a jaxabc.Params"):
+        jaxabc.solve(tiny_scene, config=small_cfg, params={"penalty_weight": 1.0})
+    with pytest.raises(ValueError, match="params.penalty_weight: expected a scalar"):
+        jaxabc.solve(tiny_scene, config=small_cfg,
+                     params=small_cfg.params.sweep(penalty_weight=jnp.ones(3)))
+    with pytest.raises(TypeError, match="params.guide"):
+        jaxabc.solve(tiny_scene, config=small_cfg, params=small_cfg.params._replace(guide="x"))
+
+
+def test_start_equal_goal_and_empty_mover_list(tiny_scene):
+    """start == goal is a valid problem: length 0, every waypoint at the start."""
+    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none")
+    g = np.asarray(tiny_scene.grid)
+    scene = jaxabc.Scene.from_grid(g, start=(0.5, 7.5), goal=(0.5, 7.5), margin=0.1,
+                                   movers=jaxabc.Movers.random_walk([]))
+    r = _np(jaxabc.solve(scene, key=jax.random.key(4), config=cfg))
+    assert float(r.length) == 0.0 and float(r.travel_time) == 0.0 and bool(r.feasible)
+    np.testing.assert_array_equal(r.path, np.broadcast_to([0.5, 7.5], r.path.shape))
+    np.testing.assert_array_equal(r.waypoints, np.broadcast_to([0.5, 7.5], (4, 2)))
+    assert float(r.cost) < 1e-4
 
 
 def test_solve_rejects_batched_scene(tiny_scene, small_cfg):
@@ -407,3 +549,37 @@ def test_distance_field_and_route_match_octile_dijkstra():
             assert ref.polyline_clearance(g, pts) > 0
             checked += 1
     assert checked >= 10
+
+
+def _serpentine(n):
+    """``n x n`` maze of horizontal walls with gaps at alternating ends, plus a few pillars:
+    the route from the top to the bottom turns at every wall."""
+    g = np.zeros((n, n), bool)
+    for i, r in enumerate(range(2, n - 1, 3)):
+        g[r, :] = True
+        g[r, 0 if i % 2 else n - 1] = False
+    g[np.arange(1, n, 7), np.arange(1, n, 7)[::-1]] = True
+    return g
+
+
+def test_distance_field_exact_on_a_maze_and_random_maps():
+    """The swept field equals an independent Dijkstra everywhere, also where the route turns
+    at every wall (many sweeps) and on random maps."""
+    rng = np.random.default_rng(3)
+    dist = jax.jit(jaxabc.gridsearch.distance_field)
+    grids = [_serpentine(32)]
+    for _ in range(2):
+        g = rng.random((32, 32)) < rng.uniform(0.2, 0.4)
+        grids.append(g)
+    for g in grids:
+        free = np.argwhere(~g)
+        goal = tuple(int(v) for v in free[rng.integers(len(free))])
+        want = ref.octile_distances(g, goal)
+        got = np.asarray(dist(g, goal), np.float64)
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+        fin = np.isfinite(want)
+        np.testing.assert_allclose(got[fin], want[fin], rtol=1e-5)
+    assert np.nanmax(np.where(np.isfinite(want), want, np.nan)) > 0
+    # The serpentine's corner-to-corner route is long and winding (many turns).
+    g = grids[0]
+    assert ref.octile_distances(g, (0, 0))[-1, -1] > 3 * g.shape[0]
