@@ -63,7 +63,6 @@ def main():
     args = ap.parse_args()
     (ROOT / FIG).mkdir(parents=True, exist_ok=True)
     only = set(args.only.split(",")) if args.only else None
-    old = _sections_of(Path(args.out)) if only else {}
     parts = [
         "# Benchmarks",
         "",
@@ -77,11 +76,11 @@ def main():
            else "."),
         "",
     ]
+    done = {}  # title -> lines, of the sections run here
     for name, title, script, extra in sections(args.quick, args.peers_python):
         if only and name not in only:
-            if title in old:
-                parts += old[title]
             continue
+        lines = []
         cmd = [sys.executable, str(HERE / script)] + extra
         shown = " ".join(["python", f"benchmarks/{script}"] + extra)
         print(f"== {name}: {shown}", flush=True)
@@ -89,20 +88,36 @@ def main():
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         took = time.perf_counter() - t0
         stamp = f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC"
-        parts += [f"## {title}", "", f"Command: `{shown}` ({took:.0f} s, generated {stamp}).",
+        lines += [f"## {title}", "", f"Command: `{shown}` ({took:.0f} s, generated {stamp}).",
                   ""]
         if proc.returncode != 0:
-            parts += ["**The script failed:**", "", "```", proc.stderr[-3000:], "```", ""]
+            lines += ["**The script failed:**", "", "```", proc.stderr[-3000:], "```", ""]
             print(proc.stderr[-3000:], file=sys.stderr)
         out = proc.stdout.rstrip().splitlines()
         for line in out:
-            parts.append(line if line.startswith("|") else line + "  ")
-        parts.append("")
+            lines.append(line if line.startswith("|") else line + "  ")
+        lines.append("")
         for fig in (a for a in extra if a.endswith(".png")):
             if (ROOT / fig).exists():
-                parts += [f"![{Path(fig).stem}](figures/{Path(fig).name})", ""]
-    Path(args.out).write_text("\n".join(parts) + "\n")
+                lines += [f"![{Path(fig).stem}](figures/{Path(fig).name})", ""]
+        done[title] = lines
+        # Written after each section, and the other sections re-read from the page just
+        # before, so an interrupted run keeps what it finished and runs of different
+        # sections side by side do not undo each other.
+        _write(Path(args.out), parts, done, only, args.quick, peers_python=args.peers_python)
+    _write(Path(args.out), parts, done, only, args.quick, peers_python=args.peers_python)
     print(f"wrote {args.out}")
+
+
+def _write(out: Path, head, done, only, quick, *, peers_python):
+    old = _sections_of(out) if only else {}
+    parts = list(head)
+    for _, title, _, _ in sections(quick, peers_python):
+        if title in done:
+            parts += done[title]
+        elif title in old:
+            parts += old[title]
+    out.write_text("\n".join(parts) + "\n")
 
 
 def _sections_of(path: Path) -> dict[str, list[str]]:

@@ -86,7 +86,7 @@ def speed(args, emit):
         path = np.asarray(plan.path)
         f_old = jax.jit(jax.vmap(lambda k, s=scene, p=path: old.simulate(s, p, key=k)))
         t0 = time.perf_counter()
-        jax.block_until_ready(f_old(keys))
+        f_old = f_old.lower(keys).compile()  # ahead of time: the slow batch runs once
         c_old = time.perf_counter() - t0
         t0 = time.perf_counter()
         r_old = jax.block_until_ready(f_old(keys))
@@ -119,8 +119,8 @@ def speed(args, emit):
          " every step computing the rules' prediction for every rollout); simulate_batch "
          "keeps 128 rollouts in flight, refills the slots of arrived rollouts every 100 steps"
          " and computes the prediction only for rollouts with a mover within the safety "
-         "distance. Compile 'after' = first call minus second. The two give the same "
-         "trajectories up to float32 rounding (last column but two).")
+         "distance. Compile 'before': ahead of time; 'after': first call minus second. "
+         "The two give the same trajectories up to float32 rounding (last column but two).")
     emit("")
 
 

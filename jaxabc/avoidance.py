@@ -1060,7 +1060,7 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
       >>> runs = jaxabc.simulate_batch(sc, np.array([[1.0, 2.0], [7.0, 2.0]]),
       ...                              jax.random.split(jax.random.key(0), 3), slots=2)
       >>> runs.usv.shape, bool(runs.collided.any())
-      ((3, 320, 2), False)
+      ((3, 480, 2), False)
     """
     from jaxabc import progress as _progress
 

@@ -235,6 +235,9 @@ TUNING_SEEDS = tuple(range(0, 20))
 HELD_OUT_SEEDS = tuple(range(10_000, 10_100))
 
 
+_route = jax.jit(gridsearch.grid_route, static_argnums=3)
+
+
 def _blocks(rng, h, w, density):
     """A map of random 1-3 x 1-3 rectangular blocks covering about ``density`` of the cells."""
     g = np.zeros((h, w), bool)
@@ -300,12 +303,11 @@ def random_movers(key, shape=(20, 20), density: float = 0.18, *, movers=(3, 6),
     seed = np.asarray(jax.random.key_data(key)).ravel()
     rng = np.random.default_rng([int(x) for x in seed])
     start, goal = np.array([0.5, h - 0.5]), np.array([w - 0.5, 0.5])
-    route_fn = jax.jit(gridsearch.grid_route, static_argnums=3)
     for _ in range(max_tries):
         g = _blocks(rng, h, w, density)
         g[:2, :2] = False
         g[-2:, -2:] = False
-        pts, _, ok = route_fn(g, start.astype(np.float32), goal.astype(np.float32), 2 * (h + w))
+        pts, _, ok = _route(g, start.astype(np.float32), goal.astype(np.float32), 2 * (h + w))
         if not bool(ok):
             continue
         route = np.unique(np.asarray(pts), axis=0)

@@ -502,20 +502,19 @@ def test_traced_path_short_of_the_goal_is_not_reached():
 
 
 def test_simulate_batch_matches_simulate_and_independent_checks():
-    g = np.zeros((6, 10), bool)
-    g[2, 4:6] = True
-    mv = Movers.random_walk([[5.0, 1.5]], step=0.4, turn_time=1.0, radius=0.3,
-                            key=jax.random.key(1)).concat(
-        Movers.constant_velocity([[8.0, 4.5]], [[-0.4, 0.0]], radius=0.4))
-    scene = jaxabc.Scene.from_grid(g, (0.5, 4.5), (9.5, 0.5), movers=mv)
-    path = np.array([[0.5, 4.5], [3.5, 2.5], [7.0, 2.5], [9.5, 0.5]], np.float32)
-    keys = jax.random.split(jax.random.key(4), 5)
-    # Fewer slots than rollouts: finished rollouts hand their slot to waiting ones.
-    runs = _np(avoidance.simulate_batch(scene, path, keys, steps=150, slots=2, chunk=20,
-                                        group=2))
-    one = jax.jit(lambda k: avoidance.simulate(scene, path, key=k, steps=150))
-    assert runs.usv.shape == (5, 150, 2) and runs.movers.shape == (5, 150, 2, 2)
-    for b in range(5):
+    # Shapes and settings as in simulate_batch's doctest (4 x 8 grid, one mover, a 2-point
+    # path, 3 keys, 2 slots), so that the pool compiles once for both.
+    g = np.zeros((4, 8), bool)
+    g[0, 3:5] = True  # a block just north of the walker
+    mv = Movers.random_walk([[4.0, 2.5]], step=0.3, key=jax.random.key(1))
+    scene = jaxabc.Scene.from_grid(g, (1.0, 2.0), (7.0, 2.0), movers=mv)
+    path = np.array([[1.0, 2.0], [7.0, 2.0]], np.float32)
+    keys = jax.random.split(jax.random.key(4), 3)
+    # Fewer slots than rollouts: a finished rollout hands its slot to the waiting one.
+    runs = _np(avoidance.simulate_batch(scene, path, keys, slots=2))
+    one = jax.jit(lambda k: avoidance.simulate(scene, path, key=k))
+    assert runs.usv.shape == (3, 480, 2) and runs.movers.shape == (3, 480, 1, 2)
+    for b in range(3):
         want = _np(one(keys[b]))
         got = jax.tree_util.tree_map(lambda a, b=b: a[b], runs)
         np.testing.assert_array_equal(got.rule, want.rule)
@@ -527,9 +526,9 @@ def test_simulate_batch_matches_simulate_and_independent_checks():
         sep = separation(got, mv)
         assert float(got.min_separation) == pytest.approx(sep, abs=1e-5)
         assert bool(got.collided) == (sep < 0)
-        at_goal = np.linalg.norm(got.usv[-1].astype(np.float64) - [9.5, 0.5])
+        at_goal = np.linalg.norm(got.usv[-1].astype(np.float64) - [7.0, 2.0])
         assert bool(got.reached) == (at_goal <= avoidance.GOAL_TOLERANCE)
-    assert runs.reached.any()
+    assert runs.reached.all() and (runs.rule != KEEP).any()
     with pytest.raises(ValueError, match="^keys"):
         avoidance.simulate_batch(scene, path, jax.random.key(0))
     with pytest.raises(ValueError, match="^slots"):
