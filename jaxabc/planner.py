@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxabc import batching, clearance, colony, currents, gridsearch, movers, smooth
+from jaxabc import polish as _polish
 from jaxabc.cost import (
     OBJECTIVES,
     CostParams,
@@ -63,6 +64,7 @@ class Params(NamedTuple):
     mover_horizon: Any = _COST.mover_horizon  # iabc: random-walker inflation horizon
     smooth_spread: Any = 0.5  # initial corner spread of the smoother, [0, 0.5]
     limit: Any = None  # trials before abandonment (int); None: Config.abandon_limit
+    polish_rate: Any = 0.03  # initial Adam step of the gradient polish, cells
 
     def sweep(self, **values) -> Params:
         """A batch of parameter sets: the given leaves are ``(N,)`` arrays, every other leaf
@@ -131,6 +133,10 @@ class Config:
       screen_usv, screen_line: iabc's screening thresholds ``d*_obs-USV`` and ``d*_obs-st``
         (Eq. 8-10), cells.
       mover_weight, mover_clearance, mover_horizon: iabc's moving-obstacle penalty.
+      polish: gradient steps (:mod:`jaxabc.polish`) on the colony's best polygon; 0 = off.
+        The polished polygon is taken when it is certified clear, else the colony's stands.
+      polish_rate: initial Adam step of the polish, cells (cosine-decayed to 0).
+      polish_samples: obstacle-penalty samples per segment in the polish's cost.
 
     ``guide``, ``screen_*`` and ``mover_*`` belong to iabc: under ``variant="abc"`` a value
     other than the default is rejected.
@@ -159,6 +165,9 @@ class Config:
     mover_weight: float = _P.mover_weight
     mover_clearance: float = _P.mover_clearance
     mover_horizon: float = _P.mover_horizon
+    polish: int = 0
+    polish_rate: float = _P.polish_rate
+    polish_samples: int = 64
 
     def __post_init__(self):
         def pos_int(name, lo=1):
@@ -173,6 +182,8 @@ class Config:
         pos_int("smooth_samples", 1)
         pos_int("penalty_samples", 1)
         pos_int("smooth_rounds", 0)
+        pos_int("polish", 0)
+        pos_int("polish_samples", 1)
         if self.limit is not None:
             pos_int("limit", 0)
         if self.smooth not in smooth.MODES:
@@ -190,7 +201,8 @@ class Config:
             raise ValueError(f"Config.smooth_spread: must be in [0, 0.5], got "
                              f"{self.smooth_spread!r}")
         for name in ("penalty_weight", "penalty_buffer", "init_noise", "guide", "screen_usv",
-                     "screen_line", "mover_weight", "mover_clearance", "mover_horizon"):
+                     "screen_line", "mover_weight", "mover_clearance", "mover_horizon",
+                     "polish_rate"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"Config.{name}: expected a finite number >= 0, got {v!r}")
@@ -349,6 +361,14 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper):
     return jnp.clip(x0, lower, upper), glen, jnp.clip(base.reshape(-1), lower, upper)
 
 
+def _polished(scene: Scene, cfg: Config, p: Params, still: bool, x0, lo, hi):
+    """The colony's best source after ``cfg.polish`` gradient steps on the path cost."""
+    dense = _path_objective(scene, cfg.replace(penalty_samples=cfg.polish_samples), p, still)
+    x, _ = _polish.polish(lambda x: dense.full(x[None])[0][0], x0, lo, hi, steps=cfg.polish,
+                          learning_rate=p.polish_rate)
+    return x
+
+
 def _certify_points(shape) -> int:
     """Points added for certification: pieces stay <= 1 cell for paths up to 3 (H + W) long;
     longer paths are reported infeasible (conservatively) rather than checked less densely."""
@@ -389,6 +409,10 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False) -> Re
     seed_cost = objective.full(seed[None])[0]
     cand = jnp.concatenate([cand[top], seed[None]], 0)
     costs = jnp.concatenate([costs[top], colony._clean(seed_cost)], 0)
+    if cfg.polish:  # one more candidate, first in line, certified like the others
+        px = _polished(scene, cfg, p, still, state.best_x, lo, hi)
+        cand = jnp.concatenate([px[None], cand], 0)
+        costs = jnp.concatenate([colony._clean(objective.full(px[None])[0]), costs], 0)
     polys = polygon(cand.reshape(-1, k, 2), scene)
     extra = _certify_points(scene.shape)
     poly_clear = clearance.certify(polys, padded, h, w, extra)
@@ -397,6 +421,8 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False) -> Re
     ok = _certified(poly_clear, scene.margin) & sailable
     pick = jnp.argmin(jnp.where(ok, costs, jnp.inf))
     pick = jnp.where(jnp.any(ok), pick, jnp.argmin(costs))
+    if cfg.polish:
+        pick = jnp.where(ok[0], 0, pick)
     poly = polys[pick]
 
     path, _ = smooth.safe_smooth(

@@ -1,0 +1,80 @@
+"""Gradient polish: path quality against time per scene, with and without fewer iterations.
+
+    python benchmarks/polish.py [--random 100] [--seed 1234] [--iterations 200,100,50]
+                                [--polish 0,25,50,100] [--md out.md]
+
+Random 20x20 maps (10-30 % obstacles) of ``--seed``; for every pair (colony iterations,
+polish steps) one batched ``solve_batch`` at the default config otherwise. Each path is
+checked independently of the library (tests/reference.py): clearance by the exact
+polyline-to-box distance, length against the exact any-angle optimum. Time per scene is the
+median batch time after compilation divided by the batch size.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import jax
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _util  # noqa: E402
+import reference as ref  # noqa: E402
+
+import jaxabc  # noqa: E402
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--random", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=1234)
+    ap.add_argument("--iterations", default="200,100,50")
+    ap.add_argument("--polish", default="0,25,50,100")
+    ap.add_argument("--rate", type=float, default=None, help="polish_rate (default Config's)")
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--md", default=None)
+    args = ap.parse_args()
+    n = args.random
+    scenes = jaxabc.scenes.random_batch(jax.random.key(args.seed), n, (20, 20), (0.1, 0.3))
+    keys = jax.random.split(jax.random.key(0), n)
+    grids = np.asarray(scenes.grid)
+    starts = np.asarray(scenes.start, float)
+    goals = np.asarray(scenes.goal, float)
+    aa = np.array([ref.any_angle_shortest(grids[b], starts[b], goals[b]) for b in range(n)])
+
+    rows = []
+    for it in (int(x) for x in args.iterations.split(",")):
+        for p in (int(x) for x in args.polish.split(",")):
+            cfg = jaxabc.Config(iterations=it, polish=p)
+            if args.rate is not None:
+                cfg = cfg.replace(polish_rate=args.rate)
+            comp, run, res = _util.timed(lambda s, k, c=cfg: jaxabc.solve_batch(s, k, c),
+                                         scenes, keys, repeats=args.repeats)
+            length = np.asarray(res.length, float)
+            paths = np.asarray(res.path, float)
+            clear = np.array([ref.polyline_clearance(grids[b], paths[b]) for b in range(n)])
+            ok = clear >= 0.1 - 1e-5
+            r = length / aa
+            rows.append([it, p, f"{np.mean(np.asarray(res.feasible)) * 100:.0f} %",
+                         f"{np.mean(ok) * 100:.0f} %", f"{np.median(r):.4f}",
+                         f"{np.percentile(r, 90):.4f}", f"{r.max():.3f}",
+                         f"{run / n * 1e3:.2f}", f"{comp:.0f}"])
+            print(" | ".join(str(c) for c in rows[-1]), flush=True)
+    print(f"machine: {_util.machine()} (shared with other jobs while measured)")
+    print(f"{n} random 20x20 scenes (seed {args.seed}, 10-30 % obstacles), one batched "
+          f"solve_batch per row, default config otherwise; polish_rate "
+          f"{cfg.polish_rate}, polish_samples {cfg.polish_samples}")
+    t = _util.table(["iterations", "polish steps", "feasible", "clearance >= margin (ref.)",
+                     "median length / any-angle", "90th pct.", "max", "ms / scene",
+                     "compile s"], rows)
+    print(t)
+    if args.md:
+        Path(args.md).write_text(t + "\n")
+
+
+if __name__ == "__main__":
+    main()

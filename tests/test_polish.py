@@ -1,0 +1,77 @@
+"""jaxabc.polish and Config(polish=N): projected Adam on the path cost after the colony."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxabc
+from jaxabc import polish
+
+try:
+    from . import reference as ref
+except ImportError:  # tests/ is not a package: pytest puts tests/ itself on sys.path
+    import reference as ref
+
+
+def test_polish_stays_in_the_box_and_never_returns_worse_than_its_start():
+    def f(x):
+        return jnp.sum((x - jnp.array([3.0, -1.0])) ** 2)
+
+    lo, hi = jnp.zeros(2), jnp.ones(2)
+    x, c = jax.jit(lambda x0: polish.polish(f, x0, lo, hi, steps=200, learning_rate=0.1))(
+        jnp.array([0.5, 0.5]))
+    np.testing.assert_allclose(x, [1.0, 0.0], atol=1e-3)  # the box corner nearest (3, -1)
+    np.testing.assert_allclose(c, f(x), rtol=1e-6)
+    # A start at the minimum with steps far too large: the start itself comes back.
+    x0 = jnp.array([0.25, 0.75])
+    x, c = polish.polish(lambda x: jnp.sum((x - x0) ** 2), x0, lo, hi, steps=5,
+                         learning_rate=10.0)
+    np.testing.assert_array_equal(x, x0)
+    assert float(c) == 0.0
+    with pytest.raises(ValueError, match="steps"):
+        polish.polish(f, x0, lo, hi, steps=0)
+
+
+@pytest.fixture(scope="module")
+def polished(small_cfg, key):
+    cfg = small_cfg.replace(polish=30)
+    out = []
+    for i in (1, 2, 3, 4):
+        scene = jaxabc.scenes.paper(i)
+        base = jaxabc.solve(scene, key=key, config=small_cfg)  # compiled by test_solve too
+        out.append((scene, base, jaxabc.solve(scene, key=key, config=cfg)))
+    return out
+
+
+def test_polish_after_the_same_colony_gives_certified_cheaper_paths(polished, small_cfg):
+    dense = small_cfg.replace(penalty_samples=64).cost_params
+    gain = []
+    for scene, base, pol in polished:
+        # The colony ran exactly as without the polish.
+        np.testing.assert_array_equal(pol.history, base.history)
+        assert int(pol.evaluations) == int(base.evaluations)
+        # Only a certified polygon is taken; checked independently of the library.
+        assert bool(pol.feasible)
+        grid = np.asarray(scene.grid)
+        assert ref.polyline_clearance(grid, np.asarray(pol.path, float)) >= 0.1 - 1e-5
+        np.testing.assert_array_equal(pol.path[0], scene.start)
+        np.testing.assert_array_equal(pol.path[-1], scene.goal)
+        c_pol = float(jaxabc.path_cost(pol.waypoints[1:-1], scene, dense))
+        c_base = float(jaxabc.path_cost(base.waypoints[1:-1], scene, dense))
+        gain.append(c_base - c_pol)
+    # The polish lowers the cost it descends (never raising it by more than rounding).
+    assert min(gain) > -1e-3 and sum(gain) > 0.01, gain
+
+
+def test_polish_config_is_validated():
+    with pytest.raises(ValueError, match="polish"):
+        jaxabc.Config(polish=-1)
+    with pytest.raises(ValueError, match="polish_rate"):
+        jaxabc.Config(polish_rate=-0.1)
+    with pytest.raises(ValueError, match="polish_samples"):
+        jaxabc.Config(polish_samples=0)
+    # The rate is a traced number: changing it does not change the compiled structure.
+    assert jaxabc.Config(polish=5, polish_rate=0.1).structure == jaxabc.Config(polish=5).structure
