@@ -43,6 +43,12 @@ def sections(quick: bool, peers_python: str | None):
          peers),
         ("movingai", "MovingAI benchmark maps", "movingai.py",
          ["--n", "10", "--n-arena", "10"] if q else []),
+        ("streaming", "Streaming 10,000 scenes through fixed-size chunks", "streaming.py",
+         ["--n", "1000", "--unique", "100"] if q else []),
+        ("devices", "solve_batch sharded over 1 and 2 devices", "devices.py",
+         ["--batch", "32", "--repeats", "1"] if q else []),
+        ("polish", "Gradient polish: quality against time, fewer colony iterations",
+         "polish.py", ["--random", "16", "--runs", "50:0,50:20"] if q else []),
         ("scaling", "Scaling with batch, grid, colony and iterations", "scaling.py",
          (["--max-batch", "16", "--grids", "20,32", "--colonies", "8,16",
            "--iterations", "50,100", "--repeats", "1"] if q else [])

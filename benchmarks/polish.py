@@ -1,10 +1,12 @@
 """Gradient polish: path quality against time per scene, with and without fewer iterations.
 
-    python benchmarks/polish.py [--random 100] [--seed 1234] [--iterations 200,100,50]
-                                [--polish 0,25,50,100] [--md out.md]
+    python benchmarks/polish.py [--random 100] [--seed 1234]
+                                [--runs 200:0,200:100,100:0,100:100,50:100] [--md out.md]
 
-Random 20x20 maps (10-30 % obstacles) of ``--seed``; for every pair (colony iterations,
-polish steps) one batched ``solve_batch`` at the default config otherwise. Each path is
+Random 20x20 maps (10-30 % obstacles) of ``--seed``; for every pair ``iterations:polish``
+(colony iterations, polish steps) one batched ``solve_batch`` at the default config
+otherwise. The polish's step size was tuned on 16 maps of seed 7 (the quality set of
+benchmarks/quality.py); the default seed here is another. Each path is
 checked independently of the library (tests/reference.py): clearance by the exact
 polyline-to-box distance, length against the exact any-angle optimum. Time per scene is the
 median batch time after compilation divided by the batch size.
@@ -32,8 +34,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--random", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1234)
-    ap.add_argument("--iterations", default="200,100,50")
-    ap.add_argument("--polish", default="0,25,50,100")
+    ap.add_argument("--runs", default="200:0,200:100,100:0,100:100,50:100")
     ap.add_argument("--rate", type=float, default=None, help="polish_rate (default Config's)")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--md", default=None)
@@ -47,23 +48,22 @@ def main():
     aa = np.array([ref.any_angle_shortest(grids[b], starts[b], goals[b]) for b in range(n)])
 
     rows = []
-    for it in (int(x) for x in args.iterations.split(",")):
-        for p in (int(x) for x in args.polish.split(",")):
-            cfg = jaxabc.Config(iterations=it, polish=p)
-            if args.rate is not None:
-                cfg = cfg.replace(polish_rate=args.rate)
-            comp, run, res = _util.timed(lambda s, k, c=cfg: jaxabc.solve_batch(s, k, c),
-                                         scenes, keys, repeats=args.repeats)
-            length = np.asarray(res.length, float)
-            paths = np.asarray(res.path, float)
-            clear = np.array([ref.polyline_clearance(grids[b], paths[b]) for b in range(n)])
-            ok = clear >= 0.1 - 1e-5
-            r = length / aa
-            rows.append([it, p, f"{np.mean(np.asarray(res.feasible)) * 100:.0f} %",
-                         f"{np.mean(ok) * 100:.0f} %", f"{np.median(r):.4f}",
-                         f"{np.percentile(r, 90):.4f}", f"{r.max():.3f}",
-                         f"{run / n * 1e3:.2f}", f"{comp:.0f}"])
-            print(" | ".join(str(c) for c in rows[-1]), flush=True)
+    for it, p in ((int(a), int(b)) for a, b in (r.split(":") for r in args.runs.split(","))):
+        cfg = jaxabc.Config(iterations=it, polish=p)
+        if args.rate is not None:
+            cfg = cfg.replace(polish_rate=args.rate)
+        comp, run, res = _util.timed(lambda s, k, c=cfg: jaxabc.solve_batch(s, k, c),
+                                     scenes, keys, repeats=args.repeats)
+        length = np.asarray(res.length, float)
+        paths = np.asarray(res.path, float)
+        clear = np.array([ref.polyline_clearance(grids[b], paths[b]) for b in range(n)])
+        ok = clear >= 0.1 - 1e-5
+        r = length / aa
+        rows.append([it, p, f"{np.mean(np.asarray(res.feasible)) * 100:.0f} %",
+                     f"{np.mean(ok) * 100:.0f} %", f"{np.median(r):.4f}",
+                     f"{np.percentile(r, 90):.4f}", f"{r.max():.3f}",
+                     f"{run / n * 1e3:.2f}", f"{comp:.0f}"])
+        print(" | ".join(str(c) for c in rows[-1]), file=sys.stderr, flush=True)
     print(f"machine: {_util.machine()} (shared with other jobs while measured)")
     print(f"{n} random 20x20 scenes (seed {args.seed}, 10-30 % obstacles), one batched "
           f"solve_batch per row, default config otherwise; polish_rate "

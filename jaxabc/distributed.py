@@ -36,6 +36,9 @@ from jaxabc.scene import Scene
 _SHARD = "shard-{:05d}-of-{:05d}.npz"
 
 
+_OPTIONAL = ("current_series", "current_times")  # Scene fields that may be None
+
+
 def save_scenes(path, scenes: Scene) -> None:
     """Writes a stacked batch of scenes (leading axis ``B``) to a NumPy ``.npz`` file.
 
@@ -51,7 +54,8 @@ def save_scenes(path, scenes: Scene) -> None:
     if not isinstance(scenes, Scene) or np.ndim(scenes.grid) != 3:
         raise ValueError("scenes: expected a stacked Scene batch with grid (B, H, W); use "
                          "jaxabc.stack_scenes")
-    arrays = {f: np.asarray(getattr(scenes, f)) for f in Scene._fields if f != "movers"}
+    arrays = {f: np.asarray(getattr(scenes, f)) for f in Scene._fields
+              if f != "movers" and getattr(scenes, f) is not None}
     arrays.update({f"movers.{f}": np.asarray(getattr(scenes.movers, f))
                    for f in Movers._fields})
     np.savez(path, **arrays)
@@ -60,15 +64,16 @@ def save_scenes(path, scenes: Scene) -> None:
 def load_scenes(path, index=None) -> Scene:
     """Reads a batch written by :func:`save_scenes`; ``index`` selects scenes (a slice or
     an index array) and keeps the arrays on the host."""
+    plain = [x for x in Scene._fields if x != "movers"]
     with np.load(path) as f:
-        missing = [k for k in [*(x for x in Scene._fields if x != "movers"),
+        missing = [k for k in [*(x for x in plain if x not in _OPTIONAL),
                                *(f"movers.{x}" for x in Movers._fields)] if k not in f]
         if missing:
             raise ValueError(f"path: {path} is not a scene file from save_scenes (missing "
                              f"{missing})")
         sel = slice(None) if index is None else index
         mv = Movers(*(f[f"movers.{x}"][sel] for x in Movers._fields))
-        return Scene(**{x: f[x][sel] for x in Scene._fields if x != "movers"}, movers=mv)
+        return Scene(**{x: f[x][sel] if x in f else None for x in plain}, movers=mv)
 
 
 def shard_range(total: int, process_index: int, process_count: int) -> range:
@@ -107,7 +112,8 @@ def solve_shard(scene_file, out_dir, *, config: Config | None = None, seed: int 
     with np.load(scene_file) as f:
         total = f["grid"].shape[0]
     block = shard_range(total, i, n)
-    out = {"index": np.arange(block.start, block.stop), "total": np.asarray(total)}
+    out = {"index": np.arange(block.start, block.stop), "total": np.asarray(total),
+           "devices": np.asarray(len(jax.local_devices()))}
     if len(block):
         scenes = load_scenes(scene_file, slice(block.start, block.stop))
         keys = jax.random.split(jax.random.key(seed), total)[block.start:block.stop]

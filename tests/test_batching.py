@@ -1,13 +1,9 @@
-"""jaxabc.batching: chunked, padded, device-sharded batches give the one-call result."""
+"""jaxabc.batching: chunked, padded batches give the one-call result.
+
+Sharding over two devices is tested in test_distributed.py, whose two processes have two
+host devices each (one child compilation serves both checks)."""
 
 from __future__ import annotations
-
-import json
-import os
-import subprocess
-import sys
-import textwrap
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -17,45 +13,14 @@ import pytest
 import jaxabc
 from jaxabc import batching
 
-ROOT = Path(__file__).resolve().parents[1]
-
-# Written once and read by the two-device child process: the scenes and keys of the
-# reference batch (built-in scenes 1-3, as in test_solve's batch, so one compilation serves).
-_CHILD = textwrap.dedent("""
-    import json, sys
-    import jax, numpy as np, jaxabc
-    assert len(jax.local_devices()) == 2, jax.local_devices()
-    cfg = jaxabc.Config(**json.loads(sys.argv[1]))
-    scenes = jaxabc.stack_scenes([jaxabc.scenes.paper(i) for i in (1, 2, 3)])
-    keys = jax.random.split(jax.random.fold_in(jax.random.key(0), 7), 3)
-    r = jaxabc.solve_batch(scenes, keys, cfg)
-    np.savez(sys.argv[2], **{n: np.asarray(getattr(r, n)) for n in r._fields})
-""")
-
 
 def _np(tree):
     return jax.tree_util.tree_map(np.asarray, tree)
 
 
 @pytest.fixture(scope="module")
-def two_device_child(tmp_path_factory, small_cfg):
-    """Starts the two-device solve in a child process; the tests below run meanwhile."""
-    out = tmp_path_factory.mktemp("sharded") / "result.npz"
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu",
-               PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    cfg = {f: getattr(small_cfg, f) for f in ("num_sources", "waypoints", "iterations")}
-    proc = subprocess.Popen([sys.executable, "-c", _CHILD, json.dumps(cfg), str(out)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    yield proc, out
-    if proc.poll() is None:
-        proc.kill()
-    proc.communicate()
-
-
-@pytest.fixture(scope="module")
-def reference(two_device_child, key, small_cfg):
-    del two_device_child  # started first, so that it compiles while this process does
+def reference(key, small_cfg):
+    # test_solve's batch (built-in scenes 1-3, small_cfg): one compilation serves both.
     scenes = jaxabc.stack_scenes([jaxabc.scenes.paper(i) for i in (1, 2, 3)])
     keys = jax.random.split(jax.random.fold_in(key, 7), 3)
     return scenes, keys, _np(jaxabc.solve_batch(scenes, keys, small_cfg))
@@ -96,17 +61,6 @@ def test_chunked_solve_equals_one_call_and_reports_progress(reference, small_cfg
     assert r.length.shape == (5,) and r.path.shape[1:] == ref.path.shape[1:]
     _assert_same(r, jax.tree_util.tree_map(lambda a: a[order], ref))
     assert seen == [("total", 5), ("update", 3), ("update", 2), ("closed", 0)]
-
-
-def test_two_devices_match_one(reference, two_device_child):
-    proc, out = two_device_child
-    log, _ = proc.communicate(timeout=300)
-    assert proc.returncode == 0, log[-3000:]
-    with np.load(out) as f:
-        two = jaxabc.Result(**{n: f[n] for n in jaxabc.Result._fields})
-    _, _, ref = reference
-    assert two.length.shape == (3,)  # padding to a multiple of 2 devices is dropped
-    _assert_same(two, ref)
 
 
 def test_layout_pads_to_equal_device_multiple_chunks():

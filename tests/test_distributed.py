@@ -1,5 +1,6 @@
-"""jaxabc.distributed: two local processes under jax.distributed solve a scene file in two
-shards; gathered, they equal one process's solve_batch."""
+"""jaxabc.distributed: two local processes under jax.distributed, with two host devices each,
+solve a scene file in two shards (each shard sharded over its process's two devices);
+gathered, they equal one process's single-device solve_batch."""
 
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ def two_processes(scene_file, tmp_path_factory, small_cfg):
     port = _free_port()
     env = dict(os.environ, JAX_PLATFORMS="cpu",
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    env.pop("XLA_FLAGS", None)  # one device per process
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
     procs = [subprocess.Popen(
         [sys.executable, "-m", "jaxabc.distributed", "--scenes", str(scene_file),
          "--out", str(out / "shards"), "--coordinator", f"127.0.0.1:{port}",
@@ -66,7 +67,9 @@ def reference(two_processes, small_cfg):
     return jax.tree_util.tree_map(np.asarray, jaxabc.solve_batch(scenes, keys, small_cfg))
 
 
-def test_two_processes_gather_to_the_single_process_result(two_processes, reference):
+def test_two_processes_of_two_devices_gather_to_the_one_device_result(two_processes,
+                                                                      reference):
+    """Same feasibility and evaluation counts; lengths and paths within rtol 1e-5."""
     procs, out = two_processes
     for i, p in enumerate(procs):
         log, _ = p.communicate(timeout=300)
@@ -75,6 +78,7 @@ def test_two_processes_gather_to_the_single_process_result(two_processes, refere
     assert files == ["shard-00000-of-00002.npz", "shard-00001-of-00002.npz"]
     with np.load(out / "shards" / files[1]) as f:
         assert f["index"].tolist() == [2]  # process 1 solved only the third scene
+        assert int(f["devices"]) == 2  # ... padded to two and sharded over two devices
     for got in (distributed.gather(out / "shards"), distributed.load_result(out / "all.npz")):
         np.testing.assert_array_equal(got.feasible, reference.feasible)
         np.testing.assert_array_equal(got.evaluations, reference.evaluations)
