@@ -105,3 +105,15 @@ def test_animate_writes_a_gif_cut_at_arrival(head_on, tmp_path):
     batched = jax.tree_util.tree_map(lambda a: np.stack([a, a]), run)
     with pytest.raises(ValueError, match="one rollout"):
         jaxabc.plot.animate(scene, batched, None, tmp_path / "b.gif")
+
+
+def test_plot_is_an_attribute_without_importing_matplotlib_at_import():
+    import subprocess
+    import sys
+
+    code = ("import sys, jaxabc; a = 'matplotlib' in sys.modules; p = jaxabc.plot; "
+            "print(a, p.__name__, callable(p.plot))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "jaxabc.plot", "True"]
