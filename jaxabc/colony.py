@@ -409,11 +409,14 @@ class Fitness(NamedTuple):
     scout_aux: Any  # pytree, leading axis 1 (or None): the cache for `ask.scout`
 
 
-def evaluate(objective, ask: Ask, state: ColonyState) -> Fitness:
+def evaluate(objective, ask: Ask, state: ColonyState, *, scout: bool = True) -> Fitness:
     """Evaluates an :class:`Ask`: moves incrementally from their parents' caches (when the
-    objective has a ``partial`` evaluator), the scout in full."""
+    objective has a ``partial`` evaluator), the scout in full. ``scout=False`` skips the scout
+    (for an employed round, where :meth:`ABC.tell` does not use it)."""
     objective = as_objective(objective)
     c, aux = objective.partial(ask.x, ask.dims, _take(state.aux, ask.parent))
+    if not scout:
+        return Fitness(c, aux, jnp.asarray(jnp.inf, c.dtype), None)
     sc, saux = objective.full(ask.scout[None])
     return Fitness(c, aux, sc[0], saux)
 
@@ -556,7 +559,7 @@ class ABC:
         fire = (state.phase == 1) & (state.trials[i] > params.limit)
         mask = (jnp.arange(s) == i) & fire
         sc = clean(fit.scout_cost)
-        saux = (jnp.zeros((1,), state.sources.dtype) if fit.scout_aux is None
+        saux = (jax.tree_util.tree_map(lambda a: a[:1], state.aux) if fit.scout_aux is None
                 else fit.scout_aux)
         state = state._replace(
             sources=jnp.where(mask[:, None], ask.scout[None], state.sources),
@@ -572,7 +575,8 @@ class ABC:
 
 def optimize(strategy: ABC, objective, state: ColonyState, key, params: ABCParams, *,
              iterations: int):
-    """Runs ``iterations`` ABC iterations (two ask/tell rounds each) with one ``lax.scan``.
+    """Runs ``iterations`` ABC iterations (two ask/tell rounds each) with one ``lax.scan``,
+    from a ``state`` at phase 0 (as :meth:`ABC.init` gives).
 
     Returns:
       ``(final_state, history)``; ``history (iterations,)`` is the best cost after each.
@@ -580,9 +584,11 @@ def optimize(strategy: ABC, objective, state: ColonyState, key, params: ABCParam
     objective = as_objective(objective)
 
     def body(st, k):
-        for kk in jax.random.split(k):
+        # Round 0 is the employed bees, round 1 the onlookers and the scout (state.phase
+        # alternates in step with this loop).
+        for rnd, kk in enumerate(jax.random.split(k)):
             ask = strategy.ask(kk, st, params)
-            st = strategy.tell(ask, evaluate(objective, ask, st), st, params)
+            st = strategy.tell(ask, evaluate(objective, ask, st, scout=rnd == 1), st, params)
         return st, st.best_cost
 
     return jax.lax.scan(body, state, jax.random.split(key, iterations))

@@ -557,8 +557,15 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
       progress: show a progress bar over the scenes (needs tqdm, ``jaxabc[progress]``).
 
     Returns:
-      A batched :class:`Result`; element ``b`` equals ``solve(scenes[b], key=keys[b])``
-      (up to floating-point rounding between differently sized batches).
+      A batched :class:`Result`; element ``b`` is the run of ``solve(scenes[b],
+      key=keys[b])``: the same algorithm, key and numbers, but not bit-identical. XLA
+      vectorises a batch differently from a single scene, so float32 results differ in the
+      last digits, and since the colony's greedy choices compare costs, such a difference
+      can steer a run a little elsewhere. Measured on 48 random 20x20 scenes with
+      ``Config()``: 44 paths differ, no ``feasible`` flag differs, lengths agree within
+      ``8e-4`` relative (median ``1e-6``); with the tests' small config, within ``3e-6``.
+      ``tests/test_solve.py`` checks equal feasibility and lengths within ``1e-3``
+      relative.
 
     Examples:
       >>> import jaxabc

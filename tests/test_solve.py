@@ -185,7 +185,10 @@ def test_deterministic_in_key(paper_results, small_cfg, key):
 
 
 def _assert_results_close(a, b):
+    # The stated guarantee of solve_batch against solve: equal feasibility, lengths within
+    # 1e-3 relative; at this small config the runs agree much more closely (checked below).
     np.testing.assert_array_equal(a.feasible, b.feasible)
+    np.testing.assert_allclose(a.length, b.length, rtol=1e-3)
     for name in ("waypoints", "path", "length", "cost", "history", "clearance"):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-5,
                                    err_msg=name)
