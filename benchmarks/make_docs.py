@@ -39,6 +39,9 @@ def sections(quick: bool, peers_python: str | None):
             "--rollout-fig", str(FIG / "rollout.png")]),
         ("currents", "Water currents: the time and energy objectives", "currents.py",
          ["--seeds", "1"] if q else []),
+        ("ocean", "Ocean charts: real HYCOM files and generated projected charts", "ocean.py",
+         ["--pairs", "1", "--synthetic", "1", "--steps", "12", "--iterations", "50"]
+         if q else []),
         ("peers", "Against MealPy's OriginalABC and the grid / any-angle optima", "peers.py",
          peers),
         ("movingai", "MovingAI benchmark maps", "movingai.py",

@@ -451,10 +451,20 @@ class Chart:
             current, times = cur, ((ts - dep) / TIME_UNIT).astype(np.float32)
         else:
             current, times = cur[0], None
+        try:
+            scene = Scene.from_grid(blocked, pts["start"], pts["goal"], margin=m_cells,
+                                    current=current, current_times=times,
+                                    usv_speed=speed * scale)
+        except ValueError as e:
+            if not str(e).startswith(("start", "goal")):
+                raise
+            raise ValueError(
+                f"{e} [in scene cells of {g.size:.0f} m: the point is in a water cell of the "
+                "chart, but too close to land or no data for the scene (a scene cell is "
+                "blocked when it overlaps any land cell); move it away from the coast, lower "
+                "the margin or use a larger refine]") from None
         self._refine = refine
-        return Scene.from_grid(blocked, pts["start"], pts["goal"], margin=m_cells,
-                               current=current, current_times=times,
-                               usv_speed=speed * scale)
+        return scene
 
 
 def _check_refine(refine) -> int:

@@ -368,3 +368,24 @@ def test_solve_in_a_time_varying_current(small_cfg):
     assert bool(r.feasible)
     want = reference_time(np.asarray(r.path), layers, times, 1.0, ds=0.01)
     assert float(r.travel_time) == pytest.approx(want, rel=0.02)
+
+
+def test_example_says_when_the_file_is_absent(tmp_path):
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, str(root / "examples" / "gulf_of_mexico.py"),
+                           str(tmp_path / "missing.nc")], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 2
+    assert "not found" in proc.stderr and "../shared/data/currents" in proc.stderr
+
+
+def test_point_in_water_next_to_land_names_the_problem(tmp_path):
+    c = jio.read_currents(write(lonlat_ds(land=((2, 3),)), tmp_path / "n.nc"))
+    # just east of the land cell's edge, in water, inside the scene's margin
+    p = (c.x[3] + c.ddeg_x / 2 + 1e-4, c.y[2])
+    assert not c.on_land(p)
+    with pytest.raises(ValueError, match="start: .*too close to land"):
+        c.scene(p, (c.x[7], c.y[5]), usv_speed=1.0, margin=0.3 * c.cell_size())
