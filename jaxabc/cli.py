@@ -21,7 +21,8 @@ from pathlib import Path
 __all__ = ["main"]
 
 PROG = "jaxabc"
-_SCENE_SUFFIXES = (".json",)
+_SCENE_SUFFIXES = (".json", ".geojson")
+_CHART_SUFFIXES = (".nc", ".nc4", ".cdf", ".netcdf", ".h5", ".hdf5")
 
 
 class UsageError(Exception):
@@ -136,7 +137,8 @@ def _fmt(x, unit=""):
 
 
 def _load_scene_for_plan(args):
-    """The scene named by MAP (map, image, scene or result file), with the CLI's overrides."""
+    """``(scene, chart)`` for MAP (map, image, scene, result or chart file) with the CLI's
+    overrides; ``chart`` is None unless MAP is an ocean chart."""
     import numpy as np
 
     from jaxabc import io
@@ -146,35 +148,57 @@ def _load_scene_for_plan(args):
     if not p.exists():
         raise UsageError(f"{p}: no such file")
     suffix = p.suffix.lower()
+    if suffix in _CHART_SUFFIXES:
+        missing = [n for n in ("start", "goal", "speed") if getattr(args, n) is None]
+        if missing:
+            raise UsageError(f"plan: --{missing[0]} is required when MAP is an ocean chart "
+                             f"({p.name}; --start/--goal in the chart's coordinates, e.g. "
+                             f"LON,LAT, and --speed in m/s)")
+        chart = io.read_currents(p)
+        departure = args.departure
+        if departure is not None:
+            try:
+                departure = float(departure)
+            except ValueError:
+                pass  # a date, for charts with calendar times
+        return chart.scene(args.start, args.goal, usv_speed=args.speed, margin=args.margin,
+                           refine=args.refine, departure=departure), chart
+    for name in ("speed", "departure"):
+        if getattr(args, name) is not None:
+            raise UsageError(f"plan: --{name} is for ocean charts (MAP {p.name} is not one)")
     if suffix in _SCENE_SUFFIXES:
         scene = io.load_scene(p)
         if args.start is None and args.goal is None and args.margin is None:
-            return scene
+            return scene, None
         mv = scene.movers
+        timed = scene.current_series is not None
         return Scene.from_grid(
             np.asarray(scene.grid),
             args.start if args.start is not None else np.asarray(scene.start),
             args.goal if args.goal is not None else np.asarray(scene.goal),
             margin=args.margin if args.margin is not None else float(scene.margin),
-            current=np.asarray(scene.current), usv_speed=float(scene.usv_speed),
-            movers=type(mv)(*(np.asarray(a) for a in mv)))
+            current=np.asarray(scene.current_series if timed else scene.current),
+            current_times=np.asarray(scene.current_times) if timed else None,
+            usv_speed=float(scene.usv_speed),
+            movers=type(mv)(*(np.asarray(a) for a in mv))), None
     grid = io.read_grid(p)
     missing = [n for n in ("start", "goal") if getattr(args, n) is None]
     if missing:
         raise UsageError(f"plan: --{missing[0]} X,Y is required when MAP is a grid file "
                          f"({p.name})")
     return Scene.from_grid(grid, args.start, args.goal,
-                           margin=DEFAULT_MARGIN if args.margin is None else args.margin)
+                           margin=DEFAULT_MARGIN if args.margin is None else args.margin), None
 
 
 def _cmd_plan(args) -> int:
     import jax
+    import numpy as np
 
     from jaxabc import io, progress
     from jaxabc.planner import solve
 
     config = _config(args.config)
-    scene = _load_scene_for_plan(args)  # bad input fails here, before any progress output
+    scene, chart = _load_scene_for_plan(args)  # bad input fails here, before any progress
     with progress.bar(2, enabled=_progress(args), desc="plan", unit="step") as bar:
         bar.set_postfix_str("compiling and solving")
         t0 = time.perf_counter()
@@ -183,11 +207,17 @@ def _cmd_plan(args) -> int:
         seconds = time.perf_counter() - t0
         bar.update(1)
         bar.set_postfix_str("writing")
+        meta = {"map": str(args.map), "seed": args.seed}
+        geo = chart is not None and chart.kind == "lonlat"
+        if chart is not None:
+            meta["travel_time_s"] = _num(chart.seconds(result.travel_time))
+            meta["time_unit"] = "hour"
         if args.out:
-            io.save_result(result, args.out, scene=scene, config=config,
-                           meta={"map": str(args.map), "seed": args.seed})
+            # From a lon/lat chart the plan is a GeoJSON Feature (properties: the plan).
+            io.save_result(result, args.out, scene=scene, config=config, meta=meta,
+                           chart=chart if geo else None)
         if args.plot:
-            _save_plot(scene, result, args.plot, title=Path(args.map).name)
+            _save_plot(scene, result, args.plot, title=Path(args.map).name, chart=chart)
         bar.update(1)
     h, w = scene.shape
     summary = {
@@ -199,6 +229,9 @@ def _cmd_plan(args) -> int:
         "seconds": seconds, "out": args.out, "plot": args.plot,
         "path": _nums(result.path),
     }
+    if chart is not None:
+        summary["travel_time_s"] = meta["travel_time_s"]
+        summary["geo_path"] = np.asarray(chart.to_geo(np.asarray(result.path))).tolist()
     if args.json:
         print(json.dumps(summary))
     _say(args, f"{Path(args.map).name} ({h}x{w}): "
@@ -212,7 +245,7 @@ def _cmd_plan(args) -> int:
     return 0
 
 
-def _save_plot(scene, result, path, title=None):
+def _save_plot(scene, result, path, title=None, chart=None):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -220,7 +253,10 @@ def _save_plot(scene, result, path, title=None):
 
     from jaxabc import plot
 
-    ax = plot.plot(scene, result, title=title)
+    if chart is not None:
+        ax = plot.chart(chart, result, title=title)
+    else:
+        ax = plot.plot(scene, result, title=title)
     try:
         ax.figure.savefig(path, dpi=120, bbox_inches="tight")
     finally:
@@ -396,14 +432,23 @@ def build_parser() -> argparse.ArgumentParser:
         "world x east, y north, in cells (cell (row, col) has its centre at (col + 0.5, "
         "H - row - 0.5)).",
         epilog="MAP is a MovingAI .map, an image (dark pixels blocked, one pixel per cell), "
-        "a jaxabc scene file (.json; --start/--goal/--margin then override it) or a plan "
-        "file written by --out. Example: jaxabc plan arena.map --start 3.5,45.5 --goal "
-        "45.5,3.5 --out plan.json --plot plan.png")
+        "a jaxabc scene file (.json; --start/--goal/--margin then override it), a plan "
+        "file written by --out, or an ocean chart (NetCDF, read by jaxabc.io.read_currents; "
+        "--start/--goal then in its coordinates, e.g. LON,LAT, --speed in m/s, and --out "
+        "writes GeoJSON for a lon/lat chart). Example: jaxabc plan arena.map --start "
+        "3.5,45.5 --goal 45.5,3.5 --out plan.json --plot plan.png")
     p.add_argument("map", metavar="MAP", help="map, image or scene file")
     p.add_argument("--start", type=_point, metavar="X,Y", help="start point (world cells)")
     p.add_argument("--goal", type=_point, metavar="X,Y", help="goal point (world cells)")
     p.add_argument("--margin", type=float, metavar="M",
-                   help="clearance to keep from blocked cells, cells (default 0.1)")
+                   help="clearance to keep from blocked cells, cells (default 0.1; metres "
+                   "for an ocean chart)")
+    p.add_argument("--speed", type=float, metavar="V",
+                   help="ocean charts: the vehicle's speed through the water, m/s (required)")
+    p.add_argument("--refine", type=_positive_int, default=1, metavar="R",
+                   help="ocean charts: scene cells per data cell (default 1)")
+    p.add_argument("--departure", metavar="T",
+                   help="ocean charts: departure, seconds after the first time step or a date")
     p.add_argument("--config", nargs="+", metavar="KEY=VALUE", action="extend",
                    help="planner settings (jaxabc.Config fields), e.g. iterations=100 "
                    "variant=iabc")
@@ -453,6 +498,22 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _glue_points(argv):
+    """``--start -96.3,21.1`` -> ``--start=-96.3,21.1``: argparse would take a value that starts
+    with '-' and is not a plain number (western longitudes) for an option."""
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a in ("--start", "--goal") and i + 1 < len(argv) and argv[i + 1].startswith("-") \
+                and "," in argv[i + 1]:
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def main(argv=None) -> int:
     """Runs the command line; returns the exit status (0 ok, 2 usage error or bad input).
 
@@ -462,6 +523,7 @@ def main(argv=None) -> int:
       2
     """
     parser = build_parser()
+    argv = _glue_points(sys.argv[1:] if argv is None else list(argv))
     try:
         args = parser.parse_args(argv)
         if args.command is None:

@@ -16,6 +16,8 @@ The functions are re-exported by :mod:`jaxabc.io`; use them from there.
       "usv_speed": 1.0,
       "current": null,                         // or {"uniform": [u, v]}
                                                // or {"u": [[...]], "v": [[...]]}, (H, W) each
+                                               // or {"times": [...], "u": ..., "v": ...},
+                                               //    (T, H, W) each: changing with time
       "movers": [                              // one object per slot, [] for none
         {"pos": [2.5, 0.5], "vel": [0.3, 0.0], "radius": 0.3, "speed": 0.3,
          "turn_time": 2.0, "walk": true}      // "live": false marks a padding slot
@@ -26,7 +28,8 @@ The functions are re-exported by :mod:`jaxabc.io`; use them from there.
   blocked, ``.`` (or ``G``, ``S``) free, as in MovingAI maps. ``grid.file`` names a MovingAI
   ``.map`` or an image (dark = blocked), relative to the scene file.
 * ``current``: water velocity (u east, v north) in cells per unit time at cell centres,
-  ``u[row][col]``; ``null`` is still water.
+  ``u[row][col]``; ``null`` is still water. With ``times`` (``T`` increasing times since the
+  departure) ``u`` and ``v`` are ``(T, H, W)`` layers of a current that changes with time.
 * ``movers``: moving obstacles (:class:`jaxabc.Movers`): ``walk`` true is a random walk of
   ``speed`` turning every ``turn_time`` on average, false a constant velocity ``vel``.
 
@@ -251,12 +254,12 @@ def scene_to_dict(scene, *, map_file=None, base=None) -> dict:
         grid_obj = {"file": mp.as_posix()}
     else:
         grid_obj = {"rows": _rows(grid)}
-    if getattr(scene, "current_series", None) is not None:
-        raise ValueError("scene: its current changes with time (current_series); the scene "
-                         "format holds one snapshot. Save the chart's file and departure "
-                         "instead, or replace(current_series=None, current_times=None)")
     cur = np.asarray(scene.current, np.float32)
-    if not np.any(cur):
+    if getattr(scene, "current_series", None) is not None:
+        ser = np.asarray(scene.current_series, np.float32)
+        current = {"times": _nums(scene.current_times), "u": _nums(ser[..., 0]),
+                   "v": _nums(ser[..., 1])}
+    elif not np.any(cur):
         current = None
     elif np.all(cur == cur[:1, :1]):
         current = {"uniform": _nums(cur[0, 0])}
@@ -325,9 +328,25 @@ def _grid_from(obj, base, where):
 
 
 def _current_from(obj, shape, where):
+    """``(current, current_times)`` for Scene.from_grid."""
     if obj is None:
-        return None
+        return None, None
     name = f"{where}current"
+    if isinstance(obj, dict) and "times" in obj:
+        t = _array(obj["times"], f"{name}.times", "a list", "times")
+        if t.ndim != 1 or t.size < 1:
+            raise _FileError(f"{name}.times", "expected a non-empty list of times", "times")
+        out = []
+        for k in ("u", "v"):
+            if k not in obj:
+                raise _FileError(name, f'with "times", expected "u" and "v" of shape '
+                                 f"{(t.size,) + shape}", "current")
+            a = _array(obj[k], f"{name}.{k}", f"a {(t.size,) + shape} array", k)
+            if a.shape != (t.size,) + shape:
+                raise _FileError(f"{name}.{k}", f"expected shape {(t.size,) + shape} (times, "
+                                 f"then the grid's), got {a.shape}", k)
+            out.append(a.astype(np.float32))
+        return np.stack(out, -1), t.astype(np.float32)
     if not isinstance(obj, dict):
         raise _FileError(name, 'expected null, {"uniform": [u, v]} or {"u": ..., "v": ...}',
                          "current")
@@ -336,7 +355,7 @@ def _current_from(obj, shape, where):
         if uv.shape != (2,):
             raise _FileError(f"{name}.uniform", f"expected [u, v], got shape {uv.shape}",
                              "uniform")
-        return np.broadcast_to(uv.astype(np.float32), shape + (2,)).copy()
+        return np.broadcast_to(uv.astype(np.float32), shape + (2,)).copy(), None
     if "u" not in obj or "v" not in obj:
         raise _FileError(name, 'expected {"uniform": [u, v]} or both "u" and "v"', "current")
     out = []
@@ -346,7 +365,7 @@ def _current_from(obj, shape, where):
             raise _FileError(f"{name}.{k}", f"expected shape {shape} (the grid's), got "
                              f"{a.shape}", k)
         out.append(a.astype(np.float32))
-    return np.stack(out, -1)
+    return np.stack(out, -1), None
 
 
 def _movers_from(lst, where):
@@ -415,11 +434,11 @@ def scene_from_dict(d: dict, *, base=None, where: str = ""):
     goal = _field_point(d, "goal", where)
     margin = _field_float(d, "margin", where, default=DEFAULT_MARGIN)
     speed = _field_float(d, "usv_speed", where, default=1.0)
-    current = _current_from(d.get("current"), grid.shape, where)
+    current, times = _current_from(d.get("current"), grid.shape, where)
     movers = _movers_from(d.get("movers"), where)
     try:
         return Scene.from_grid(grid, start, goal, margin=margin, current=current,
-                               usv_speed=speed, movers=movers)
+                               usv_speed=speed, movers=movers, current_times=times)
     except ValueError as e:  # Scene's messages start with the field name
         field = str(e).split(":", 1)[0]
         raise _FileError(f"{where}{field}", str(e).split(":", 1)[1].strip(), field) from None

@@ -100,6 +100,48 @@ def test_simulate_reads_the_plan(planned, files, capsys):
         assert im.n_frames == 8
 
 
+def test_plan_on_a_lonlat_chart_writes_geojson(files, capsys):
+    xr = pytest.importorskip("xarray")  # the ocean extra
+    pytest.importorskip("h5netcdf")
+    # An 8x8 chart near the equator (square cells) whose land is tiny_grid, in still water, so
+    # that the scene has the tiny scene's shape (the solve is already compiled).
+    g = tiny_grid()
+    lat = 0.01 * (np.arange(8)[::-1] - 3.5)  # north first, centred on the equator
+    u = np.where(g, np.nan, 0.0)[None, None]
+
+    def write(lon_step):
+        ds = xr.Dataset({"water_u": (("time", "depth", "lat", "lon"), u),
+                         "water_v": (("time", "depth", "lat", "lon"), u.copy())},
+                        coords={"lat": lat, "lon": -30.0 + lon_step * np.arange(8),
+                                "depth": [0.0], "time": [0.0]})
+        ds["water_u"].attrs["standard_name"] = "eastward_sea_water_velocity"
+        ds["water_v"].attrs["standard_name"] = "northward_sea_water_velocity"
+        ds.to_netcdf(files / "tiny.nc", engine="h5netcdf")
+        return io.read_currents(files / "tiny.nc")
+
+    c = write(0.01)
+    chart = write(0.01 * c.dy / c.dx * (1 + 1e-9))  # square data cells: one scene cell each
+    start, goal = chart.to_geo([[0.5, 7.5], [7.5, 0.5]])
+    out = files / "route.geojson"
+    code, stdout, err = _run(capsys, [
+        "plan", str(files / "tiny.nc"), "--start", f"{start[0]},{start[1]}", "--goal",
+        f"{goal[0]},{goal[1]}", "--speed", "1.0", *SMALL, "--out", str(out), "--json", "-q"])
+    assert code == 0, err
+    doc = json.loads(stdout)
+    assert doc["shape"] == [8, 8] and doc["feasible"] is True
+    gj = json.loads(out.read_text())
+    assert gj["type"] == "Feature" and gj["geometry"]["type"] == "LineString"
+    coords = np.asarray(gj["geometry"]["coordinates"])
+    np.testing.assert_allclose(coords[0], start, atol=1e-9)
+    np.testing.assert_allclose(coords[-1], goal, atol=1e-9)
+    assert np.all((coords[:, 0] >= -30.0 - 1e-9) & (coords[:, 0] <= -29.92))  # degrees east
+    # Western longitudes (a leading '-') work without '='; simulate reads the GeoJSON plan.
+    assert doc["start"] == [0.5, 7.5] and io.load_scene(out).shape == (8, 8)
+    code, _, err = _run(capsys, ["plan", str(files / "tiny.nc"), "--start", "0,0", "--goal",
+                                 "1,1"])
+    assert code == 2 and "--speed is required" in err
+
+
 def test_bench_prints_a_table(capsys):
     # The shapes of tests/test_solve.py's batch (3 scenes of 20x20, small_cfg).
     code, stdout, err = _run(capsys, ["bench", "--sizes", "20", "--batch", "3", "--repeats",

@@ -48,6 +48,23 @@ def test_scene_round_trip_is_bit_exact(rich_scene, tmp_path):
     assert d["margin"] == 0.13  # shortest float32 decimal, not 0.12999999523...
 
 
+def test_time_varying_current_round_trips(tmp_path):
+    g = tiny_grid()
+    rng = np.random.default_rng(0)
+    layers = rng.normal(0, 0.2, (3, 8, 8, 2)).astype(np.float32)
+    scene = jaxabc.Scene.from_grid(g, (0.5, 7.5), (7.5, 0.5), current=layers,
+                                   current_times=[-1.0, 2.5, 7.0])
+    io.save_scene(scene, tmp_path / "t.json")
+    d = json.loads((tmp_path / "t.json").read_text())
+    assert d["current"]["times"] == [-1.0, 2.5, 7.0]
+    assert np.asarray(d["current"]["u"]).shape == (3, 8, 8)
+    loaded = io.load_scene(tmp_path / "t.json")
+    _leaves_equal(scene, loaded)
+    # The current at the departure (time 0) is 1/3.5 of the way from layer 0 to layer 1.
+    np.testing.assert_allclose(np.asarray(loaded.current),
+                               layers[0] + (layers[1] - layers[0]) / 3.5, atol=1e-6)
+
+
 def test_saved_scene_solves_identically(tiny_scene, small_cfg, key, tmp_path):
     p = tmp_path / "tiny.json"
     io.save_scene(tiny_scene, p)
