@@ -15,7 +15,7 @@ from jaxabc import (
     scenes,
     smooth,
 )
-from jaxabc.avoidance import AvoidParams, Rollout, simulate
+from jaxabc.avoidance import AvoidParams, Rollout, simulate, simulate_batch
 from jaxabc.cost import CostParams, path_cost, path_length
 from jaxabc.currents import travel_time
 from jaxabc.movers import Movers
@@ -30,6 +30,16 @@ from jaxabc.scene import (
 )
 
 __version__ = "0.1.0"
+
+
+def __getattr__(name):
+    # jaxabc.plot on first use: matplotlib stays out of `import jaxabc`.
+    if name == "plot":
+        import importlib
+
+        return importlib.import_module("jaxabc.plot")
+    raise AttributeError(f"module 'jaxabc' has no attribute {name!r}")
+
 
 __all__ = [
     "AvoidParams",
@@ -53,11 +63,13 @@ __all__ = [
     "pad_grid",
     "pad_scene",
     "path_cost",
+    "plot",
     "path_length",
     "progress",
     "scenes",
     "serial_to_xy",
     "simulate",
+    "simulate_batch",
     "smooth",
     "solve",
     "solve_batch",
