@@ -51,7 +51,7 @@ nav:
   - Tutorials:
       - Currents: tutorials/currents.md
       - Moving obstacles: tutorials/movers.md
-      - Ocean data: tutorials/ocean.md
+      - Ocean data: ocean.md
       - Refinement with optax: tutorials/refinement.md
       - Notebooks: tutorials/notebooks.md
   - The algorithm: algorithm.md
