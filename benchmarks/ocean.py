@@ -114,17 +114,19 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--synthetic", type=int, default=2, help="generated charts")
-    ap.add_argument("--steps", type=int, default=48, help="time steps of generated charts")
+    ap.add_argument("--steps", type=int, default=72, help="time steps of generated charts")
     ap.add_argument("--iterations", type=int, default=200)
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     tmp = Path(tempfile.mkdtemp())
     charts = []
-    for name in ("gulf_of_mexico_2020-11-17_fixed_cur_small.nc",
-                 "hycom_glby_930_2019030712_t003_uv3z.nc"):
+    # Vehicle speeds: 0.5 m/s in the Gulf of Mexico (currents up to 0.64 m/s), 2 m/s in the
+    # Gulf Stream off Cape Hatteras (up to 1.57 m/s).
+    for name, speed in (("gulf_of_mexico_2020-11-17_fixed_cur_small.nc", 0.5),
+                        ("hycom_glby_930_2019030712_t003_uv3z.nc", 2.0)):
         if (SHARED / name).exists():
-            charts.append((name.split("_20")[0], io.read_currents(SHARED / name), 0.5))
+            charts.append((name.split("_20")[0], io.read_currents(SHARED / name), speed))
     for i in range(args.synthetic):
         p = synthetic(tmp / f"synthetic{i}.nc", args.seed + 100 + i, args.steps)
         charts.append((f"generated x/y #{i} ({args.steps} h)", io.read_currents(p, time=None),
@@ -156,11 +158,15 @@ def main(argv=None):
                                                       <= res["length"] else " (SLOWER)"),) \
                 + rows[-1][3:]
     print(f"Machine: {_util.machine()} (shared with other work while measured). "
-          f"iabc, {args.iterations} iterations, margin 0.2 cell, vehicle 0.5 m/s on the HYCOM "
-          "files and 1 m/s on the generated charts.\n")
+          f"`Config(variant='iabc', iterations={args.iterations})`, margin 0.2 cell; vehicle "
+          "0.5 m/s (Gulf of Mexico), 2 m/s (GLBy, Gulf Stream), 1 m/s (generated). "
+          f"{args.pairs} random water pairs per chart (seed {args.seed}).\n")
+    for name, chart, _ in charts:
+        print(f"- {name}: {chart!r}; projection error <= {100 * chart.scale_error:.2f} %")
+    print()
     print(_util.table(["chart", "scene", "objective", "feasible", "samples on land",
                        "start/goal error", "travel h", "independent h", "diff %",
-                       "plan s (warm)", "first s (compile)"], rows))
+                       "plan s (warm)", "first call s (with compile)"], rows))
     print(f"\nLargest difference from the independent integration: {100 * worst:.2f} %.")
 
 

@@ -119,7 +119,7 @@ def chart(chart, result=None, *, ax=None, step: int = 0, title=None, arrows: int
     """
     import matplotlib.pyplot as plt
     from matplotlib.colors import ListedColormap
-    from matplotlib.ticker import FuncFormatter
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
 
     if ax is None:
         h, w = chart.shape
@@ -154,8 +154,10 @@ def chart(chart, result=None, *, ax=None, step: int = 0, title=None, arrows: int
         first = chart.to_geo(np.asarray(next(iter(runs.values())).path), refine=refine) * k
         ax.plot(*first[0], "s", color="gold", mec="k", ms=9)
         ax.plot(*first[-1], "*", color="red", mec="k", ms=13)
-        ax.legend(loc="lower right", fontsize=8)
+        ax.legend(loc="best", fontsize=8, framealpha=0.85)
     ax.set_xlim(extent[0], extent[1])
+    ax.xaxis.set_major_locator(MaxNLocator(5))
+    ax.yaxis.set_major_locator(MaxNLocator(6))
     ax.set_ylim(extent[2], extent[3])
     if lonlat:
         ax.xaxis.set_major_formatter(FuncFormatter(
