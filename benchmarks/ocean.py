@@ -133,6 +133,7 @@ def main(argv=None):
                        1.0))
     rows = []
     worst = 0.0
+    plans = infeasible = pairs = faster = landed = 0
     for name, chart, speed in charts:
         for start, goal in water_pairs(chart, args.pairs, rng, speed):
             scene = chart.scene(start, goal, usv_speed=speed,
@@ -148,12 +149,20 @@ def main(argv=None):
                 warm = time.perf_counter() - t0
                 crossed, end_err, hours, indep = check(chart, scene, r, start, goal, speed)
                 err = abs(hours / indep - 1) if math.isfinite(indep) else math.inf
-                worst = max(worst, err)
+                plans += 1
+                landed += crossed > 0 and bool(r.feasible)
+                if bool(r.feasible) and math.isfinite(hours):
+                    worst = max(worst, err)
+                else:
+                    infeasible += 1
                 res[obj] = hours
                 rows.append((name, f"{scene.shape[0]}x{scene.shape[1]}", obj,
                              "yes" if bool(r.feasible) else "NO", crossed, f"{end_err:.1e}",
                              f"{hours:.2f}", f"{indep:.2f}", f"{100 * err:.2f}",
                              f"{warm:.2f}", f"{first:.1f}"))
+            both = all(math.isfinite(h) for h in res.values())
+            pairs += both
+            faster += both and res["time"] <= res["length"]
             rows[-1] = rows[-1][:2] + (rows[-1][2] + (" (<= length)" if res["time"]
                                                       <= res["length"] else " (SLOWER)"),) \
                 + rows[-1][3:]
@@ -167,7 +176,10 @@ def main(argv=None):
     print(_util.table(["chart", "scene", "objective", "feasible", "samples on land",
                        "start/goal error", "travel h", "independent h", "diff %",
                        "plan s (warm)", "first call s (with compile)"], rows))
-    print(f"\nLargest difference from the independent integration: {100 * worst:.2f} %.")
+    print(f"\n{plans} plans, {infeasible} not certified feasible; over the feasible ones the "
+          f"largest difference from the independent integration is {100 * worst:.2f} %, and "
+          f"{landed} entered a land/no-data cell of its file's mask. objective='time' was no "
+          f"slower than 'length' in {faster} of the {pairs} pairs where both were feasible.")
 
 
 if __name__ == "__main__":
