@@ -39,10 +39,17 @@ def sections(quick: bool, peers_python: str | None):
             "--rollout-fig", str(FIG / "rollout.png")]),
         ("currents", "Water currents: the time and energy objectives", "currents.py",
          ["--seeds", "1"] if q else []),
+        ("ocean", "Ocean charts: real HYCOM files and generated projected charts", "ocean.py",
+         ["--pairs", "1", "--synthetic", "1", "--steps", "12", "--iterations", "50"]
+         if q else []),
         ("peers", "Against MealPy's OriginalABC and the grid / any-angle optima", "peers.py",
          peers),
         ("movingai", "MovingAI benchmark maps", "movingai.py",
          ["--n", "10", "--n-arena", "10"] if q else []),
+        ("movers_speed", "Moving obstacles: 1000 rollouts, before and after", "movers.py",
+         ["--only", "speed"] + (["--speed-rollouts", "50"] if q else ["--envs", "3"])),
+        ("movers_suite", "Moving obstacles: generated scenes, held-out seeds", "movers.py",
+         ["--only", "suite"] + (["--scenes", "3", "--rollouts", "20"] if q else [])),
         ("scaling", "Scaling with batch, grid, colony and iterations", "scaling.py",
          (["--max-batch", "16", "--grids", "20,32", "--colonies", "8,16",
            "--iterations", "50,100", "--repeats", "1"] if q else [])
