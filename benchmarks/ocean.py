@@ -114,23 +114,26 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--synthetic", type=int, default=2, help="generated charts")
-    ap.add_argument("--steps", type=int, default=48, help="time steps of generated charts")
+    ap.add_argument("--steps", type=int, default=72, help="time steps of generated charts")
     ap.add_argument("--iterations", type=int, default=200)
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     tmp = Path(tempfile.mkdtemp())
     charts = []
-    for name in ("gulf_of_mexico_2020-11-17_fixed_cur_small.nc",
-                 "hycom_glby_930_2019030712_t003_uv3z.nc"):
+    # Vehicle speeds: 0.5 m/s in the Gulf of Mexico (currents up to 0.64 m/s), 2 m/s in the
+    # Gulf Stream off Cape Hatteras (up to 1.57 m/s).
+    for name, speed in (("gulf_of_mexico_2020-11-17_fixed_cur_small.nc", 0.5),
+                        ("hycom_glby_930_2019030712_t003_uv3z.nc", 2.0)):
         if (SHARED / name).exists():
-            charts.append((name.split("_20")[0], io.read_currents(SHARED / name), 0.5))
+            charts.append((name.split("_20")[0], io.read_currents(SHARED / name), speed))
     for i in range(args.synthetic):
         p = synthetic(tmp / f"synthetic{i}.nc", args.seed + 100 + i, args.steps)
         charts.append((f"generated x/y #{i} ({args.steps} h)", io.read_currents(p, time=None),
                        1.0))
     rows = []
     worst = 0.0
+    plans = infeasible = pairs = faster = landed = 0
     for name, chart, speed in charts:
         for start, goal in water_pairs(chart, args.pairs, rng, speed):
             scene = chart.scene(start, goal, usv_speed=speed,
@@ -146,22 +149,37 @@ def main(argv=None):
                 warm = time.perf_counter() - t0
                 crossed, end_err, hours, indep = check(chart, scene, r, start, goal, speed)
                 err = abs(hours / indep - 1) if math.isfinite(indep) else math.inf
-                worst = max(worst, err)
+                plans += 1
+                landed += crossed > 0 and bool(r.feasible)
+                if bool(r.feasible) and math.isfinite(hours):
+                    worst = max(worst, err)
+                else:
+                    infeasible += 1
                 res[obj] = hours
                 rows.append((name, f"{scene.shape[0]}x{scene.shape[1]}", obj,
                              "yes" if bool(r.feasible) else "NO", crossed, f"{end_err:.1e}",
                              f"{hours:.2f}", f"{indep:.2f}", f"{100 * err:.2f}",
                              f"{warm:.2f}", f"{first:.1f}"))
+            both = all(math.isfinite(h) for h in res.values())
+            pairs += both
+            faster += both and res["time"] <= res["length"]
             rows[-1] = rows[-1][:2] + (rows[-1][2] + (" (<= length)" if res["time"]
                                                       <= res["length"] else " (SLOWER)"),) \
                 + rows[-1][3:]
     print(f"Machine: {_util.machine()} (shared with other work while measured). "
-          f"iabc, {args.iterations} iterations, margin 0.2 cell, vehicle 0.5 m/s on the HYCOM "
-          "files and 1 m/s on the generated charts.\n")
+          f"`Config(variant='iabc', iterations={args.iterations})`, margin 0.2 cell; vehicle "
+          "0.5 m/s (Gulf of Mexico), 2 m/s (GLBy, Gulf Stream), 1 m/s (generated). "
+          f"{args.pairs} random water pairs per chart (seed {args.seed}).\n")
+    for name, chart, _ in charts:
+        print(f"- {name}: {chart!r}; projection error <= {100 * chart.scale_error:.2f} %")
+    print()
     print(_util.table(["chart", "scene", "objective", "feasible", "samples on land",
                        "start/goal error", "travel h", "independent h", "diff %",
-                       "plan s (warm)", "first s (compile)"], rows))
-    print(f"\nLargest difference from the independent integration: {100 * worst:.2f} %.")
+                       "plan s (warm)", "first call s (with compile)"], rows))
+    print(f"\n{plans} plans, {infeasible} not certified feasible; over the feasible ones the "
+          f"largest difference from the independent integration is {100 * worst:.2f} %, and "
+          f"{landed} entered a land/no-data cell of its file's mask. objective='time' was no "
+          f"slower than 'length' in {faster} of the {pairs} pairs where both were feasible.")
 
 
 if __name__ == "__main__":

@@ -494,3 +494,42 @@ def test_traced_path_short_of_the_goal_is_not_reached():
     assert math.isfinite(float(r.arrival_time))  # it did get to the end of its path
     assert np.linalg.norm(r.usv[-1] - [10.0, 14.0]) > 1.9
     assert not bool(r.reached)
+
+
+# --------------------------------------------------------------------------------------------
+# simulate_batch(): a pool of rollouts, against simulate() one by one
+# --------------------------------------------------------------------------------------------
+
+
+def test_simulate_batch_matches_simulate_and_independent_checks():
+    # Shapes and settings as in simulate_batch's doctest (4 x 8 grid, one mover, a 2-point
+    # path, 3 keys, 2 slots), so that the pool compiles once for both.
+    g = np.zeros((4, 8), bool)
+    g[0, 3:5] = True  # a block just north of the walker
+    mv = Movers.random_walk([[4.0, 2.5]], step=0.3, key=jax.random.key(1))
+    scene = jaxabc.Scene.from_grid(g, (1.0, 2.0), (7.0, 2.0), movers=mv)
+    path = np.array([[1.0, 2.0], [7.0, 2.0]], np.float32)
+    keys = jax.random.split(jax.random.key(4), 3)
+    # Fewer slots than rollouts: a finished rollout hands its slot to the waiting one.
+    runs = _np(avoidance.simulate_batch(scene, path, keys, slots=2))
+    one = jax.jit(lambda k: avoidance.simulate(scene, path, key=k))
+    assert runs.usv.shape == (3, 480, 2) and runs.movers.shape == (3, 480, 1, 2)
+    for b in range(3):
+        want = _np(one(keys[b]))
+        got = jax.tree_util.tree_map(lambda a, b=b: a[b], runs)
+        np.testing.assert_array_equal(got.rule, want.rule)
+        np.testing.assert_allclose(got.usv, want.usv, atol=1e-4)
+        np.testing.assert_allclose(got.movers, want.movers, atol=1e-4)
+        assert bool(got.reached) == bool(want.reached)
+        assert bool(got.collided) == bool(want.collided)
+        # Independent checks on the returned trajectories.
+        sep = separation(got, mv)
+        assert float(got.min_separation) == pytest.approx(sep, abs=1e-5)
+        assert bool(got.collided) == (sep < 0)
+        at_goal = np.linalg.norm(got.usv[-1].astype(np.float64) - [7.0, 2.0])
+        assert bool(got.reached) == (at_goal <= avoidance.GOAL_TOLERANCE)
+    assert runs.reached.all() and (runs.rule != KEEP).any()
+    with pytest.raises(ValueError, match="^keys"):
+        avoidance.simulate_batch(scene, path, jax.random.key(0))
+    with pytest.raises(ValueError, match="^slots"):
+        avoidance.simulate_batch(scene, path, keys, slots=0)
