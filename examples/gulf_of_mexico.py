@@ -16,11 +16,6 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-
-import jaxabc
-from jaxabc import io
-
 DEFAULT = (Path(__file__).resolve().parents[2] / "shared" / "data" / "currents"
            / "gulf_of_mexico_2020-11-17_fixed_cur_small.nc")
 START = (-96.3, 21.1)  # lon, lat: open water in the south-east of the chart
@@ -41,6 +36,11 @@ def main(argv=None) -> int:
               "shared data (../shared/data/currents/ next to the repository) or a path to a "
               "NetCDF currents file as its argument.", file=sys.stderr)
         return 2
+    import jax  # after the check: a missing file is reported at once
+
+    import jaxabc
+    from jaxabc import io
+
     chart = io.read_currents(path)
     print(chart)
     print(f"projection: equirectangular at {chart.lat0:.2f} N, length error <= "

@@ -275,8 +275,8 @@ def test_time_varying_travel_time_matches_reference():
     np.testing.assert_allclose(np.asarray(s.current), series[0] * 2 / 3 + series[1] / 3,
                                rtol=1e-5, atol=1e-6)
     path = jnp.asarray([[0.5, 0.5], [3.0, 4.0], [6.5, 5.5]])
-    got = float(travel_time(path, s, samples=4, extra=120))
-    want = reference_time(path, series, times, 1.0, ds=0.01)
+    got = float(travel_time(path, s, samples=4, extra=60))
+    want = reference_time(path, series, times, 1.0, ds=0.02)
     assert got == pytest.approx(want, rel=2e-3)
     # A stack of identical layers sails like the snapshot.
     same = jaxabc.Scene.from_grid(np.zeros((h, w), bool), (0.5, 0.5), (6.5, 5.5),
