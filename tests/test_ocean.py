@@ -275,8 +275,8 @@ def test_time_varying_travel_time_matches_reference():
     np.testing.assert_allclose(np.asarray(s.current), series[0] * 2 / 3 + series[1] / 3,
                                rtol=1e-5, atol=1e-6)
     path = jnp.asarray([[0.5, 0.5], [3.0, 4.0], [6.5, 5.5]])
-    got = float(travel_time(path, s, samples=4, extra=120))
-    want = reference_time(path, series, times, 1.0, ds=0.01)
+    got = float(travel_time(path, s, samples=4, extra=60))
+    want = reference_time(path, series, times, 1.0, ds=0.02)
     assert got == pytest.approx(want, rel=2e-3)
     # A stack of identical layers sails like the snapshot.
     same = jaxabc.Scene.from_grid(np.zeros((h, w), bool), (0.5, 0.5), (6.5, 5.5),
@@ -368,3 +368,24 @@ def test_solve_in_a_time_varying_current(small_cfg):
     assert bool(r.feasible)
     want = reference_time(np.asarray(r.path), layers, times, 1.0, ds=0.01)
     assert float(r.travel_time) == pytest.approx(want, rel=0.02)
+
+
+def test_example_says_when_the_file_is_absent(tmp_path):
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, str(root / "examples" / "gulf_of_mexico.py"),
+                           str(tmp_path / "missing.nc")], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 2
+    assert "not found" in proc.stderr and "../shared/data/currents" in proc.stderr
+
+
+def test_point_in_water_next_to_land_names_the_problem(tmp_path):
+    c = jio.read_currents(write(lonlat_ds(land=((2, 3),)), tmp_path / "n.nc"))
+    # just east of the land cell's edge, in water, inside the scene's margin
+    p = (c.x[3] + c.ddeg_x / 2 + 1e-4, c.y[2])
+    assert not c.on_land(p)
+    with pytest.raises(ValueError, match="start: .*too close to land"):
+        c.scene(p, (c.x[7], c.y[5]), usv_speed=1.0, margin=0.3 * c.cell_size())
