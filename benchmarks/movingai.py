@@ -1,7 +1,16 @@
-"""Path quality and speed on MovingAI benchmark maps (random-32-32-10 and arena).
+"""Path quality and speed on MovingAI benchmark maps (random-32-32-10, arena, room-64-64-8,
+maze-128-128-10, Berlin_1_256).
 
-    python benchmarks/movingai.py [--n 60] [--n-arena 130] [--waypoints 12] [--iterations 200]
-                                  [--sources 32] [--seed 0] [--md out.md]
+    python benchmarks/movingai.py [--maps random-32-32-10,arena,room,maze,berlin]
+                                  [--n 60] [--n-arena 130] [--n-large 16] [--skip 0]
+                                  [--waypoints auto] [--iterations 200] [--sources 32]
+                                  [--seed 0] [--md out.md]
+
+The large maps (room-64-64-8, maze-128-128-10, Berlin_1_256) solve their ``--n-large``
+longest scenarios (after skipping the ``--skip`` longest: ``--skip 16`` measures on other
+scenario rows than the ones tuned on) in one batch each; ``ms / scene`` is the batch's time
+divided by its size, ``K`` the waypoint count ``Config(waypoints="auto")`` chose for the
+batch, and ``peak RSS`` the process's resident peak after the map (cumulative).
 
 Reads the maps and scenarios with ``jaxabc.io`` from ``../shared/data/movingai`` (or
 ``--data``), takes the ``--n`` longest scenarios of random-32-32-10 (highest bucket, then
@@ -26,6 +35,7 @@ iterations do not change.
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 from pathlib import Path
 
@@ -47,15 +57,19 @@ DATA = ROOT.parent / "shared" / "data" / "movingai"
 MAPS = {  # name: (map file, scen file)
     "random-32-32-10": ("random-32-32-10.map", "random-32-32-10-random-1.scen"),
     "arena": ("arena.map", "arena.map.scen"),
+    "room": ("room-64-64-8.map", "room-64-64-8-even-1.scen"),
+    "maze": ("maze-128-128-10.map", "maze-128-128-10-even-1.scen"),
+    "berlin": ("Berlin_1_256.map", "Berlin_1_256-even-1.scen"),
 }
-DEFAULT_WAYPOINTS = 12  # = jaxabc.Config(); see the module docstring
+DEFAULT_WAYPOINTS = "auto"  # = jaxabc.Config()
 DEFAULT_ITERATIONS = 200
 
 
-def longest(scen, n):
-    """The ``n`` longest scenarios: highest bucket first, then largest optimal length."""
+def longest(scen, n, skip=0):
+    """The ``n`` longest scenarios (after the ``skip`` longest): highest bucket first, then
+    largest optimal length."""
     order = sorted(range(len(scen)), key=lambda i: (-scen[i].bucket, -scen[i].optimal_length, i))
-    return [scen[i] for i in order[: min(n, len(scen))]]
+    return [scen[i] for i in order[skip: skip + min(n, len(scen))]]
 
 
 def seed_diagnosis(scene, cfg):
@@ -77,7 +91,8 @@ def seed_diagnosis(scene, cfg):
     def is_clear(p):
         return cost.sdf_lookup(p, scene.sdf, h) >= thresh
 
-    window, samples = 16, 64  # string_pull's defaults, as the planner calls it
+    window = jaxabc.size_config(scene, cfg).window  # as the planner calls string_pull
+    samples = 4 * window
     route_np = np.asarray(route)
     n = len(route_np)
     t = (jnp.arange(samples, dtype=route.dtype) + 0.5) / samples
@@ -91,7 +106,9 @@ def seed_diagnosis(scene, cfg):
         a = int(min(np.max(np.where(clear, j, a + 1)), n - 1))
         anchors += 1
     anchors -= 1  # the last step lands on the goal, which is not an interior waypoint
-    seed = gridsearch.string_pull(route, is_clear, cfg.waypoints)
+    cfg = jaxabc.size_config(scene, cfg)
+    seed = gridsearch.string_pull(route, is_clear, cfg.waypoints, window=cfg.window,
+                                  samples=4 * cfg.window)
     poly = jnp.concatenate([scene.start[None], seed, scene.goal[None]], 0)
     c = float(clearance.certify(poly[None], clearance.pad_blocked(scene.grid), h, w,
                                 3 * (h + w))[0])
@@ -105,6 +122,7 @@ def run_map(name, grid, scen, cfg, margin, seed, repeats):
     keys = jax.random.split(jax.random.key(seed), n)
     first, run, res = _util.timed(lambda s, k: jaxabc.solve_batch(s, k, cfg), batch, keys,
                                   repeats=repeats)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20  # GiB (Linux: KiB)
     recs = []
     for b, s in enumerate(scen):
         path = np.asarray(res.path[b], float)
@@ -115,7 +133,8 @@ def run_map(name, grid, scen, cfg, margin, seed, repeats):
             scen=s, feasible=bool(res.feasible[b]), clear=clear, ok=clear >= margin - 1e-5,
             length=length, oc=s.optimal_length, aa=aa, grid_length=float(res.grid_length[b]),
             cost=float(res.cost[b]), lib_clear=float(res.clearance[b]), scene=scenes[b]))
-    return dict(name=name, n=n, first=first, run=run, recs=recs)
+    return dict(name=name, n=n, first=first, run=run, recs=recs,
+                k=int(res.waypoints.shape[1]) - 2, rss=rss)
 
 
 def summary_row(out):
@@ -134,7 +153,7 @@ def summary_row(out):
         f"{np.median(ro):.3f}", f"{ro.max():.3f}", f"{np.mean(ro < 1) * 100:.0f} %",
         f"{np.median(ra):.3f}", f"{ra.max():.3f}",
         f"{min(r['clear'] for r in recs):.3f}",
-        f"{compile_s:.1f}", f"{1000 * out['run'] / n:.1f}",
+        f"{compile_s:.1f}", f"{1000 * out['run'] / n:.1f}", out["k"], f"{out['rss']:.2f}",
     ]
 
 
@@ -142,7 +161,7 @@ SUMMARY_HEADER = [
     "map", "scenes", "flagged feasible", "clearance >= margin (ref.)", "flagged but not clear",
     "median length / 8-conn. opt.", "max length / 8-conn.", "shorter than 8-conn.",
     "median length / any-angle", "max length / any-angle", "min clearance (ref.)",
-    "compile s", "ms / scene",
+    "compile s", "ms / scene", "K", "peak RSS GiB",
 ]
 
 
@@ -177,7 +196,11 @@ def main(argv=None):
                     help="longest random-32-32-10 scenarios to solve (default 60)")
     ap.add_argument("--n-arena", type=int, default=130,
                     help="longest arena scenarios to solve (default 130 = all)")
-    ap.add_argument("--waypoints", type=int, default=DEFAULT_WAYPOINTS)
+    ap.add_argument("--n-large", type=int, default=16,
+                    help="longest scenarios of each large map (room, maze, berlin)")
+    ap.add_argument("--skip", type=int, default=0,
+                    help="skip this many longest scenarios first (held-out rows)")
+    ap.add_argument("--waypoints", default=DEFAULT_WAYPOINTS, help="'auto' or an integer K")
     ap.add_argument("--iterations", type=int, default=DEFAULT_ITERATIONS)
     ap.add_argument("--sources", type=int, default=jaxabc.Config().num_sources)
     ap.add_argument("--margin", type=float, default=0.1)
@@ -195,15 +218,16 @@ def main(argv=None):
     for m in names:
         if m not in MAPS:
             sys.exit(f"--maps: unknown map {m!r}; choose from {', '.join(MAPS)}")
-    cfg = jaxabc.Config(num_sources=args.sources, waypoints=args.waypoints,
-                        iterations=args.iterations)
-    counts = {"random-32-32-10": args.n, "arena": args.n_arena}
+    wp = args.waypoints if args.waypoints == "auto" else int(args.waypoints)
+    cfg = jaxabc.Config(num_sources=args.sources, waypoints=wp, iterations=args.iterations)
+    counts = {"random-32-32-10": args.n, "arena": args.n_arena, "room": args.n_large,
+              "maze": args.n_large, "berlin": args.n_large}
 
     outs = []
     for m in names:
         map_file, scen_file = MAPS[m]
         grid = jio.read_map(args.data / map_file)
-        scen = longest(jio.read_scen(args.data / scen_file), counts[m])
+        scen = longest(jio.read_scen(args.data / scen_file), counts[m], args.skip)
         if not scen:
             continue
         outs.append(run_map(f"{m} ({grid.shape[0]}x{grid.shape[1]})", grid, scen, cfg,

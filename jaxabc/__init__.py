@@ -17,7 +17,7 @@ from jaxabc.avoidance import AvoidParams, Rollout, simulate
 from jaxabc.cost import CostParams, path_cost, path_length
 from jaxabc.currents import travel_time
 from jaxabc.movers import Movers
-from jaxabc.planner import Config, Params, Result, solve, solve_batch
+from jaxabc.planner import Config, Params, Result, size_config, solve, solve_batch
 from jaxabc.scene import (
     Scene,
     pad_grid,
@@ -54,6 +54,7 @@ __all__ = [
     "scenes",
     "serial_to_xy",
     "simulate",
+    "size_config",
     "smooth",
     "solve",
     "solve_batch",

@@ -168,6 +168,46 @@ def grid_route(grid, start, goal, max_steps: int):
     return pts, d[start_rc[0], start_rc[1]], reachable
 
 
+def anchors_needed(route, is_clear, *, window: int = 16, samples: int = 64):
+    """Interior waypoints that :func:`string_pull` needs to reach the goal with every chord
+    checked (the same greedy line-of-sight step, window and test).
+
+    Args:
+      route: ``(L, 2)`` route points from start to goal (padded with the goal), as
+        :func:`grid_route` returns them.
+      is_clear: ``is_clear(points (..., 2)) -> (...) bool``.
+
+    Returns:
+      ``()`` int32: the anchor count (0 when the goal is in sight of the start).
+
+    Examples:
+      >>> import jax.numpy as jnp
+      >>> route = jnp.array([[0.5, 0.5], [1.5, 0.5], [1.5, 1.5], [1.5, 1.5]])
+      >>> int(anchors_needed(route, lambda p: (p[..., 1] < 0.6) | (p[..., 0] > 1.4)))
+      1
+    """
+    n = route.shape[0]
+    goal = route[-1]
+    t = (jnp.arange(samples, dtype=route.dtype) + 0.5) / samples
+    offs = jnp.arange(1, window + 1)
+
+    def cond(c):
+        a, _ = c
+        return ~jnp.all(route[a] == goal)
+
+    def body(c):
+        a, count = c
+        j = jnp.minimum(a + offs, n - 1)
+        p, q = route[a], route[j]
+        pts = p[None, None] + t[None, :, None] * (q - p[None])[:, None]
+        ok = jnp.all(is_clear(pts), -1) | (offs == 1)
+        nxt = jnp.minimum(jnp.max(jnp.where(ok, j, a + 1)), n - 1)
+        return nxt, count + 1
+
+    _, steps = jax.lax.while_loop(cond, body, (jnp.asarray(0), jnp.asarray(0)))
+    return jnp.maximum(steps - 1, 0).astype(jnp.int32)  # the last step lands on the goal
+
+
 def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: int = 64):
     """Shortcuts a grid route into ``num_points`` interior waypoints (greedy line of sight).
 

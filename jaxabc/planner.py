@@ -25,6 +25,14 @@ from jaxabc.scene import Scene
 
 VARIANTS = ("abc", "iabc")
 INITS = ("grid", "uniform", "line")
+# Waypoint counts that Config(waypoints="auto") rounds up to (one compilation each); routes
+# needing more use the next multiple of the largest.
+WAYPOINT_SIZES = (8, 16, 32, 64, 128)
+# Line-of-sight window (route steps) of the seed's string pulling: an explicit integer K keeps
+# the original 16; "auto" looks further (fewer anchors on long, open routes). Chords are
+# checked at 4 points per window step.
+SEED_WINDOW = 16
+AUTO_SEED_WINDOW = 64
 
 
 _COST = CostParams()
@@ -44,7 +52,7 @@ class Params(NamedTuple):
 
     Examples:
       >>> import jax.numpy as jnp, jaxabc
-      >>> p = jaxabc.Config(iterations=10).params
+      >>> p = jaxabc.Config(waypoints=12, iterations=10).params
       >>> float(p.penalty_weight), int(p.limit)
       (100.0, 384)
       >>> p.sweep(penalty_weight=jnp.array([50.0, 100.0, 200.0])).init_noise.shape
@@ -77,11 +85,10 @@ class Params(NamedTuple):
             raise ValueError(f"Params.sweep: expected 1-D arrays of one length, got shapes "
                              f"{sizes}")
         (n,) = lens
-        if self.limit is None:
-            raise ValueError("Params.sweep: limit is None; take the params from "
-                             "Config.params, which resolves it")
+        # A None limit (Config(waypoints="auto").params) stays None: solve resolves it once
+        # it has sized K.
         leaves = self._replace(**values)._asdict()
-        return Params(**{name: jnp.broadcast_to(jnp.asarray(v), (n,))
+        return Params(**{name: None if v is None else jnp.broadcast_to(jnp.asarray(v), (n,))
                          for name, v in leaves.items()})
 
 
@@ -104,7 +111,14 @@ class Config:
 
     Attributes:
       num_sources: colony size ``S`` (= employed bees = onlooker bees).
-      waypoints: ``K``, intermediate waypoints of the path (search dimension ``2K``).
+      waypoints: ``K``, intermediate waypoints of the path (search dimension ``2K``), or
+        ``"auto"`` (default): :func:`solve` and :func:`solve_batch` size ``K`` from the seed
+        route before compiling (:func:`size_config`; the line-of-sight anchors the route
+        needs plus headroom, rounded up to :data:`WAYPOINT_SIZES`). ``result.waypoints``
+        has ``K + 2`` rows. Under your own ``jax.vmap``/``jit`` of :func:`solve`, ``K``
+        cannot depend on traced scenes: size the config first with :func:`size_config`.
+      seed_window: route steps that one seed chord may span (string pulling of the grid
+        route); ``None``: 16 for an integer ``waypoints``, 64 for ``"auto"``.
       iterations: ABC cycles.
       limit: trials before a source is abandoned to a scout; ``None`` = ``S * 2K / 2``.
       smooth: ``"bspline"`` (collision-safe uniform B-spline, the paper's Advanced_sprcv),
@@ -137,7 +151,7 @@ class Config:
     """
 
     num_sources: int = 32
-    waypoints: int = 12
+    waypoints: int | str = "auto"
     iterations: int = 200
     limit: int | None = None
     smooth: str = "bspline"
@@ -159,6 +173,7 @@ class Config:
     mover_weight: float = _P.mover_weight
     mover_clearance: float = _P.mover_clearance
     mover_horizon: float = _P.mover_horizon
+    seed_window: int | None = None
 
     def __post_init__(self):
         def pos_int(name, lo=1):
@@ -167,7 +182,13 @@ class Config:
                 raise ValueError(f"Config.{name}: expected an integer >= {lo}, got {v!r}")
 
         pos_int("num_sources", 2)
-        pos_int("waypoints", 1)
+        if self.waypoints != "auto":
+            if isinstance(self.waypoints, str):
+                raise ValueError(f"Config.waypoints: expected an integer >= 1 or 'auto', got "
+                                 f"{self.waypoints!r}")
+            pos_int("waypoints", 1)
+        if self.seed_window is not None:
+            pos_int("seed_window", 1)
         pos_int("iterations", 1)
         pos_int("bspline_order", 2)
         pos_int("smooth_samples", 1)
@@ -217,7 +238,8 @@ class Config:
         """The numbers of this config as a :class:`Params` of arrays (``limit`` resolved)."""
         f = jnp.result_type(float)
         vals = {n: jnp.asarray(getattr(self, n), f) for n in NUMBERS if n != "limit"}
-        return Params(**vals, limit=jnp.asarray(self.abandon_limit, jnp.int32))
+        lim = self.abandon_limit
+        return Params(**vals, limit=None if lim is None else jnp.asarray(lim, jnp.int32))
 
     @property
     def cost_params(self) -> CostParams:
@@ -231,12 +253,30 @@ class Config:
         return colony.Moves()
 
     @property
+    def auto(self) -> bool:
+        """Whether ``K`` is sized per call (``waypoints="auto"``)."""
+        return self.waypoints == "auto"
+
+    @property
     def dim(self) -> int:
+        if self.auto:
+            raise ValueError("Config.dim: waypoints='auto' has no fixed K yet; size the "
+                             "config with jaxabc.size_config(scenes, config)")
         return 2 * self.waypoints
 
     @property
-    def abandon_limit(self) -> int:
-        return self.limit if self.limit is not None else self.num_sources * self.dim // 2
+    def abandon_limit(self) -> int | None:
+        """``limit``, or ``S * 2K / 2``; ``None`` while ``waypoints="auto"`` is unsized."""
+        if self.limit is not None:
+            return self.limit
+        return None if self.auto else self.num_sources * self.dim // 2
+
+    @property
+    def window(self) -> int:
+        """The seed's line-of-sight window (``seed_window`` resolved)."""
+        if self.seed_window is not None:
+            return self.seed_window
+        return AUTO_SEED_WINDOW if self.auto else SEED_WINDOW
 
     def replace(self, **kwargs) -> Config:
         return dataclasses.replace(self, **kwargs)
@@ -320,7 +360,17 @@ def _path_objective(scene: Scene, cfg: Config, p: Params,
     return colony.Objective(full, partial)
 
 
-def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper):
+def _seed_is_clear(scene: Scene, buffer):
+    h = scene.shape[0]
+    thresh = scene.margin + buffer
+
+    def is_clear(q):
+        return sdf_lookup(q, scene.sdf, h) >= thresh
+
+    return is_clear
+
+
+def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, route=None):
     h, w = scene.shape
     s, k = cfg.num_sources, cfg.waypoints
     if cfg.init == "uniform":
@@ -329,13 +379,13 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper):
         return x0, jnp.asarray(jnp.inf), x0[0]
     line = jnp.linspace(scene.start, scene.goal, k + 2)[1:-1]
     if cfg.init == "grid":
-        route, glen, ok = gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
-        thresh = scene.margin + p.penalty_buffer
-
-        def is_clear(p):
-            return sdf_lookup(p, scene.sdf, h) >= thresh
-
-        base = jnp.where(ok, gridsearch.string_pull(route, is_clear, k), line)
+        if route is None:
+            route = gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
+        route, glen, ok = route
+        is_clear = _seed_is_clear(scene, p.penalty_buffer)
+        win = cfg.window
+        pulled = gridsearch.string_pull(route, is_clear, k, window=win, samples=4 * win)
+        base = jnp.where(ok, pulled, line)
         glen = jnp.where(ok, glen, jnp.inf)
     else:
         base, glen = line, jnp.asarray(jnp.inf)
@@ -356,14 +406,15 @@ def _certified(clear, margin):
     return (clear >= margin) & (clear > 0)
 
 
-def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False) -> Result:
+def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
+           route=None) -> Result:
     h, w = scene.shape
     k = cfg.waypoints
     lo = jnp.tile(jnp.stack([scene.margin, scene.margin]), k)
     hi = jnp.tile(jnp.stack([w - scene.margin, h - scene.margin]), k)
     objective = _path_objective(scene, cfg, p, still)
     k_init, k_run = jax.random.split(key)
-    x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi)
+    x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi, route)
     state = colony.init(k_init, objective, lo, hi, cfg.num_sources, x0=x0)
     sampler = None
     if cfg.improved:
@@ -409,6 +460,92 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False) -> Re
 
 
 _solve_jit = jax.jit(_solve, static_argnums=(3, 4))
+
+
+def waypoints_for(anchors: int) -> int:
+    """``K`` for a seed route that needs ``anchors`` line-of-sight anchors: the anchors plus
+    headroom for the colony (a quarter more, at least 2), rounded up to
+    :data:`WAYPOINT_SIZES` (beyond the largest, to a multiple of it).
+
+    Examples:
+      >>> [waypoints_for(a) for a in (0, 5, 6, 13, 24, 30, 100, 200)]
+      [8, 8, 8, 32, 32, 64, 128, 256]
+    """
+    need = int(anchors) + max(2, -(-int(anchors) // 4))
+    for size in WAYPOINT_SIZES:
+        if need <= size:
+            return size
+    top = WAYPOINT_SIZES[-1]
+    return -(-need // top) * top
+
+
+def _route_and_anchors(scene: Scene, buffer, window: int):
+    """The seed's grid route and the anchors its string pulling needs (jitted below)."""
+    h, w = scene.shape
+    route = gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
+    need = gridsearch.anchors_needed(route[0], _seed_is_clear(scene, buffer), window=window,
+                                     samples=4 * window)
+    return route, jnp.where(route[2], need, 0)
+
+
+_route_and_anchors_jit = jax.jit(_route_and_anchors, static_argnums=2)
+_route_and_anchors_batch_jit = jax.jit(jax.vmap(_route_and_anchors, in_axes=(0, None, None)),
+                                       static_argnums=2)
+
+
+def _is_traced(scene: Scene) -> bool:
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(scene))
+
+
+def _size(scenes: Scene, config: Config):
+    """``(config with integer K, seed routes or None)`` for a concrete scene or batch.
+
+    The anchors are counted with the config's own ``penalty_buffer`` (params passed to solve
+    may be traced); the routes do not depend on it."""
+    if not config.auto:
+        return config, None
+    if config.init != "grid":
+        # No grid route to measure: the straight line needs no anchors.
+        return config.replace(waypoints=WAYPOINT_SIZES[0], seed_window=config.window), None
+    if _is_traced(scenes):
+        raise ValueError(
+            "config: waypoints='auto' sizes K from the scene before compiling, which is not "
+            "possible under jax.vmap/jit of solve (traced scenes); size the config first, "
+            "config = jaxabc.size_config(scenes, config), or give an integer waypoints")
+    buffer = config.penalty_buffer
+    fn = _route_and_anchors_batch_jit if scenes.grid.ndim == 3 else _route_and_anchors_jit
+    route, need = fn(scenes, jnp.asarray(buffer, jnp.result_type(float)), config.window)
+    k = waypoints_for(int(jnp.max(need)))
+    return config.replace(waypoints=k, seed_window=config.window), route
+
+
+def size_config(scenes: Scene, config: Config | None = None) -> Config:
+    """The config with ``waypoints="auto"`` replaced by the ``K`` that :func:`solve` (one
+    scene) or :func:`solve_batch` (a stacked batch: one ``K`` for all) would use.
+
+    Use it before your own ``jax.vmap``/``jit`` of :func:`solve`, where ``K`` cannot depend
+    on the traced scenes. A config with an integer ``waypoints`` is returned unchanged.
+
+    Args:
+      scenes: a :class:`Scene` or a stacked batch (concrete arrays).
+      config: a :class:`Config`; default ``Config()``.
+
+    Returns:
+      A :class:`Config` with integer ``waypoints`` (and the seed window it was sized with).
+
+    Examples:
+      >>> import jax, jaxabc
+      >>> batch = jaxabc.scenes.random_batch(jax.random.key(0), 4)
+      >>> cfg = jaxabc.size_config(batch, jaxabc.Config(iterations=10))
+      >>> cfg.waypoints
+      8
+
+      Then ``jax.vmap(lambda s, k: jaxabc.solve(s, key=k, config=cfg))(batch, keys)``
+      returns waypoints of shape ``(4, 10, 2)``.
+    """
+    _check_scene(scenes)
+    config = _check_config(config)
+    return _size(scenes, config)[0]
 
 
 def _still_water(scene: Scene) -> bool:
@@ -514,13 +651,15 @@ def solve(scene: Scene, *, key=None, config: Config | None = None,
         raise ValueError(f"scene: expected one scene with a (H, W) grid, got grid shape "
                          f"{scene.grid.shape}; use jax.vmap or solve_batch for batches")
     config = _check_config(config)
+    config, route = _size(scene, config)
     params = _check_params(params, config)
     key = jax.random.key(0) if key is None else _check_key(key)
-    return _solve_jit(scene, key, params, config.structure, _still_water(scene))
+    return _solve_jit(scene, key, params, config.structure, _still_water(scene), route)
 
 
-def _solve_batch(scenes, keys, params, config, still=False):
-    return jax.vmap(lambda s, k: _solve(s, k, params, config, still))(scenes, keys)
+def _solve_batch(scenes, keys, params, config, still=False, routes=None):
+    return jax.vmap(lambda s, k, r: _solve(s, k, params, config, still, r))(scenes, keys,
+                                                                            routes)
 
 
 _solve_batch_jit = jax.jit(_solve_batch, static_argnums=(3, 4))
@@ -537,7 +676,9 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
       params: the numbers, shared by the batch (:class:`Params`); default ``config.params``.
 
     Returns:
-      A batched :class:`Result`; element ``b`` equals ``solve(scenes[b], key=keys[b])``.
+      A batched :class:`Result`; element ``b`` equals ``solve(scenes[b], key=keys[b])``
+      with the batch's ``K`` (``waypoints="auto"`` picks one ``K`` for the whole batch,
+      that of the scene whose route needs the most waypoints).
     """
     _check_scene(scenes)
     if scenes.grid.ndim != 3:
@@ -548,9 +689,11 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
         raise TypeError("keys: got a Config; pass it by name, solve_batch(scenes, "
                         "config=cfg), or give the keys second")
     config = _check_config(config)
+    config, routes = _size(scenes, config)
     params = _check_params(params, config)
     if keys is None:
         keys = jax.random.split(jax.random.key(0), b)
     else:
         keys = _check_key(keys, "keys", batch=b)
-    return _solve_batch_jit(scenes, keys, params, config.structure, _still_water(scenes))
+    return _solve_batch_jit(scenes, keys, params, config.structure, _still_water(scenes),
+                            routes)

@@ -15,8 +15,10 @@ import jaxabc
 
 try:
     from . import reference as ref
+    from .conftest import tiny_grid
 except ImportError:  # tests/ is not a package: pytest puts tests/ itself on sys.path
     import reference as ref
+    from conftest import tiny_grid
 
 def _np(tree):
     return jax.tree_util.tree_map(np.asarray, tree)
@@ -326,6 +328,8 @@ def test_vmapped_penalty_weight_sweep(tiny_scene):
         ("num_sources", 2.5),
         ("num_sources", True),
         ("waypoints", 0),
+        ("waypoints", "many"),
+        ("seed_window", 0),
         ("iterations", 0),
         ("limit", -1),
         ("smooth", "foo"),
@@ -348,7 +352,9 @@ def test_config_is_hashable_and_defaults_valid():
     a, b = jaxabc.Config(), jaxabc.Config()
     assert a == b and hash(a) == hash(b)
     assert a.replace(iterations=5).iterations == 5
-    assert a.abandon_limit == a.num_sources * a.waypoints
+    assert a.waypoints == "auto" and a.abandon_limit is None  # sized per solve
+    c = a.replace(waypoints=12)
+    assert c.abandon_limit == c.num_sources * c.waypoints
     assert jaxabc.Config(limit=3).abandon_limit == 3
 
 
@@ -491,3 +497,39 @@ def test_distance_field_exact_on_a_maze_and_random_maps():
     # The serpentine's corner-to-corner route is long and winding (many turns).
     g = grids[0]
     assert ref.octile_distances(g, (0, 0))[-1, -1] > 3 * g.shape[0]
+
+
+# --------------------------------------------------------------------------------------------
+# Config(waypoints="auto")
+# --------------------------------------------------------------------------------------------
+
+
+def test_auto_waypoints_sizes_k_from_the_route(tiny_scene):
+    cfg = jaxabc.Config(num_sources=12, iterations=40)
+    assert cfg.auto
+    sized = jaxabc.size_config(tiny_scene, cfg)
+    k = sized.waypoints
+    assert k in jaxabc.planner.WAYPOINT_SIZES and sized.window == jaxabc.planner.AUTO_SEED_WINDOW
+    assert jaxabc.size_config(tiny_scene, sized) is sized  # integer K: unchanged
+    r = _np(jaxabc.solve(tiny_scene, config=cfg))
+    assert r.waypoints.shape == (k + 2, 2)
+    assert r.feasible
+    clear = ref.polyline_clearance(tiny_grid(), np.asarray(r.path, float))
+    assert clear >= float(tiny_scene.margin) - 1e-6
+    np.testing.assert_array_equal(r.path[0], np.asarray(tiny_scene.start))
+    np.testing.assert_array_equal(r.path[-1], np.asarray(tiny_scene.goal))
+
+
+def test_auto_waypoints_batch_takes_the_largest_and_vmap_needs_sizing(tiny_scene):
+    # A serpentine route needs many more anchors than the tiny map's.
+    g = _serpentine(32)
+    long = jaxabc.Scene.from_grid(g, start=(0.5, 31.5), goal=(31.5, 0.5), margin=0.1)
+    cfg = jaxabc.Config(num_sources=12, iterations=40)
+    k_long = jaxabc.size_config(long, cfg).waypoints
+    assert k_long > jaxabc.size_config(tiny_scene, cfg).waypoints
+    # Every wall is a turn: the route needs at least one anchor per wall.
+    assert k_long >= (g.sum(1) > g.shape[1] // 2).sum()
+    both = jaxabc.stack_scenes([long, long.replace(start=long.goal, goal=long.start)])
+    assert jaxabc.size_config(both, cfg).waypoints == k_long
+    with pytest.raises(ValueError, match="size_config"):
+        jax.vmap(lambda s: jaxabc.solve(s, config=cfg))(both)
