@@ -42,7 +42,7 @@ def sections(quick: bool, peers_python: str | None):
         ("peers", "Against MealPy's OriginalABC and the grid / any-angle optima", "peers.py",
          peers),
         ("movingai", "MovingAI benchmark maps", "movingai.py",
-         ["--n", "10", "--n-arena", "10"] if q else []),
+         ["--n", "10", "--n-arena", "10", "--n-large", "8"] if q else []),
         ("scaling", "Scaling with batch, grid, colony and iterations", "scaling.py",
          (["--max-batch", "16", "--grids", "20,32", "--colonies", "8,16",
            "--iterations", "50,100", "--repeats", "1"] if q else [])

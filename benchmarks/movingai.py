@@ -24,12 +24,9 @@ margin is a little longer than it). Scenarios whose path is not feasible are lis
 planner's diagnostics (its grid route length and cost, and whether the seed route fitted into
 the given number of waypoints).
 
-Defaults: waypoints 12, iterations 200, 32 sources, i.e. ``jaxabc.Config()``. On these maps
-16, 20 or 24 waypoints, 300-400 iterations or 64 sources gave the same 100 % feasibility and
-the same median lengths (within 0.003) at 1.3-4.5x the time: the grid-route seed needs at
-most 7 waypoints here (3 on arena), and the few paths 3-8 % above the any-angle optimum go
-around obstacles on the other side (the grid route's homotopy class), which more waypoints or
-iterations do not change.
+Defaults: ``jaxabc.Config()`` (``waypoints="auto"``, iterations 200, 32 sources). With
+``--waypoints 12`` (the former default) the large maps get no certified path: their seed
+routes need 18-34 line-of-sight anchors.
 """
 
 from __future__ import annotations

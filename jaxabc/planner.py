@@ -25,9 +25,10 @@ from jaxabc.scene import Scene
 
 VARIANTS = ("abc", "iabc")
 INITS = ("grid", "uniform", "line")
-# Waypoint counts that Config(waypoints="auto") rounds up to (one compilation each); routes
-# needing more use the next multiple of the largest.
-WAYPOINT_SIZES = (8, 16, 32, 64, 128)
+# Waypoint counts that Config(waypoints="auto") rounds up to (one compilation each; steps of
+# at most 1.5x, so K is never much larger than the route needs); routes needing more use the
+# next multiple of the largest.
+WAYPOINT_SIZES = (8, 12, 16, 24, 32, 48, 64, 96, 128)
 # Line-of-sight window (route steps) of the seed's string pulling: an explicit integer K keeps
 # the original 16; "auto" looks further (fewer anchors on long, open routes). Chords are
 # checked at 4 points per window step.
@@ -469,7 +470,7 @@ def waypoints_for(anchors: int) -> int:
 
     Examples:
       >>> [waypoints_for(a) for a in (0, 5, 6, 13, 24, 30, 100, 200)]
-      [8, 8, 8, 32, 32, 64, 128, 256]
+      [8, 8, 8, 24, 32, 48, 128, 256]
     """
     need = int(anchors) + max(2, -(-int(anchors) // 4))
     for size in WAYPOINT_SIZES:
