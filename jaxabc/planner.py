@@ -10,16 +10,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabc import clearance, colony, currents, gridsearch, movers, smooth
+from jaxabc import batching, clearance, colony, currents, gridsearch, movers, smooth
+from jaxabc import polish as _polish
 from jaxabc.cost import (
     OBJECTIVES,
     CostParams,
+    PathObjective,
     path_length,
+    path_objective,
     polygon,
-    polygon_terms,
-    sdf_corners,
     sdf_lookup,
-    segment_terms,
 )
 from jaxabc.scene import Scene
 
@@ -72,6 +72,7 @@ class Params(NamedTuple):
     mover_horizon: Any = _COST.mover_horizon  # iabc: random-walker inflation horizon
     smooth_spread: Any = 0.5  # initial corner spread of the smoother, [0, 0.5]
     limit: Any = None  # trials before abandonment (int); None: Config.abandon_limit
+    polish_rate: Any = 0.03  # initial Adam step of the gradient polish, cells
 
     def sweep(self, **values) -> Params:
         """A batch of parameter sets: the given leaves are ``(N,)`` arrays, every other leaf
@@ -98,6 +99,16 @@ _P = Params()
 # iabc-only numbers: rejected under variant="abc" unless left at their defaults.
 _IABC_ONLY = ("guide", "screen_usv", "screen_line", "mover_weight", "mover_clearance",
               "mover_horizon")
+
+
+# (field, smallest, largest) of the integer fields: the upper bounds keep sizes in int32
+# index range and memory within reach (a larger colony is a batch of runs, not one colony).
+_INT_FIELDS = (("num_sources", 2, 1 << 16), ("waypoints", 1, 4096),
+               ("iterations", 1, 10**8), ("limit", 0, 2**31 - 1), ("bspline_order", 2, 16),
+               ("smooth_samples", 1, 1024), ("penalty_samples", 1, 1024),
+               ("smooth_rounds", 0, 64), ("polish", 0, 10**6), ("polish_samples", 1, 1024))
+# Cost samples per colony phase, S (K + 1) samples: about 2 GiB of float32 intermediates.
+_MAX_WORK = 1 << 27
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,6 +157,10 @@ class Config:
       screen_usv, screen_line: iabc's screening thresholds ``d*_obs-USV`` and ``d*_obs-st``
         (Eq. 8-10), cells.
       mover_weight, mover_clearance, mover_horizon: iabc's moving-obstacle penalty.
+      polish: gradient steps (:mod:`jaxabc.polish`) on the colony's best polygon; 0 = off.
+        The polished polygon is taken when it is certified clear, else the colony's stands.
+      polish_rate: initial Adam step of the polish, cells (cosine-decayed to 0).
+      polish_samples: obstacle-penalty samples per segment in the polish's cost.
 
     ``guide``, ``screen_*`` and ``mover_*`` belong to iabc: under ``variant="abc"`` a value
     other than the default is rejected.
@@ -174,48 +189,69 @@ class Config:
     mover_weight: float = _P.mover_weight
     mover_clearance: float = _P.mover_clearance
     mover_horizon: float = _P.mover_horizon
+    polish: int = 0
+    polish_rate: float = _P.polish_rate
+    polish_samples: int = 64
     seed_window: int | None = None
 
     def __post_init__(self):
-        def pos_int(name, lo=1):
+        def setf(name, v):  # frozen: normalise numpy scalars to Python numbers (hash, repr)
+            object.__setattr__(self, name, v)
+
+        def pos_int(name, lo=1, hi=None):
             v = getattr(self, name)
+            if isinstance(v, np.integer):
+                v = int(v)
+                setf(name, v)
             if not isinstance(v, int) or isinstance(v, bool) or v < lo:
                 raise ValueError(f"Config.{name}: expected an integer >= {lo}, got {v!r}")
+            if hi is not None and v > hi:
+                raise ValueError(f"Config.{name}: {v} is more than the supported {hi}")
 
-        pos_int("num_sources", 2)
-        if self.waypoints != "auto":
-            if isinstance(self.waypoints, str):
-                raise ValueError(f"Config.waypoints: expected an integer >= 1 or 'auto', got "
-                                 f"{self.waypoints!r}")
-            pos_int("waypoints", 1)
+        if self.waypoints != "auto" and isinstance(self.waypoints, str):
+            raise ValueError(f"Config.waypoints: expected an integer >= 1 or 'auto', got "
+                             f"{self.waypoints!r}")
         if self.seed_window is not None:
-            pos_int("seed_window", 1)
-        pos_int("iterations", 1)
-        pos_int("bspline_order", 2)
-        pos_int("smooth_samples", 1)
-        pos_int("penalty_samples", 1)
-        pos_int("smooth_rounds", 0)
-        if self.limit is not None:
-            pos_int("limit", 0)
-        if self.smooth not in smooth.MODES:
-            raise ValueError(f"Config.smooth: {self.smooth!r} is not one of {smooth.MODES}")
-        if self.init not in INITS:
-            raise ValueError(f"Config.init: {self.init!r} is not one of {INITS}")
-        if self.variant not in VARIANTS:
-            raise ValueError(f"Config.variant: {self.variant!r} is not one of {VARIANTS}")
-        if self.objective not in OBJECTIVES:
-            raise ValueError(f"Config.objective: {self.objective!r} is not one of {OBJECTIVES}")
-        if not (isinstance(self.max_crab, (int, float)) and 0 < self.max_crab < math.pi / 2):
+            pos_int("seed_window", 1, 4096)
+        for name, lo, hi in _INT_FIELDS:
+            if name == "waypoints" and self.waypoints == "auto":
+                continue
+            if name != "limit" or self.limit is not None:
+                pos_int(name, lo, hi)
+        for name in NUMBERS:
+            v = getattr(self, name)
+            if name == "limit":
+                continue
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.number)):
+                raise TypeError(f"Config.{name}: expected a number, got {v!r} "
+                                f"({type(v).__name__})")
+            if isinstance(v, np.complexfloating):
+                raise TypeError(f"Config.{name}: expected a real number, got {v!r}")
+            setf(name, float(v))
+        for name, choices in (("smooth", smooth.MODES), ("init", INITS),
+                              ("variant", VARIANTS), ("objective", OBJECTIVES)):
+            v = getattr(self, name)
+            if not isinstance(v, str) or v not in choices:
+                raise ValueError(f"Config.{name}: {v!r} is not one of {choices}")
+        if not 0 < self.max_crab < math.pi / 2:
             raise ValueError(f"Config.max_crab: must be in (0, pi/2) radians, got "
                              f"{self.max_crab!r}")
         if not 0.0 <= self.smooth_spread <= 0.5:
             raise ValueError(f"Config.smooth_spread: must be in [0, 0.5], got "
                              f"{self.smooth_spread!r}")
         for name in ("penalty_weight", "penalty_buffer", "init_noise", "guide", "screen_usv",
-                     "screen_line", "mover_weight", "mover_clearance", "mover_horizon"):
+                     "screen_line", "mover_weight", "mover_clearance", "mover_horizon",
+                     "polish_rate"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"Config.{name}: expected a finite number >= 0, got {v!r}")
+        sizes = (self.num_sources, self.waypoints, self.penalty_samples)
+        work = sizes[0] * (sizes[1] + 1) * sizes[2] if all(
+            isinstance(v, int) for v in sizes) else 0
+        if work > _MAX_WORK:
+            raise ValueError(f"Config: num_sources * (waypoints + 1) * penalty_samples = "
+                             f"{work} cost samples per colony phase is more than the supported "
+                             f"{_MAX_WORK}; lower num_sources, waypoints or penalty_samples")
         if not self.improved:
             for name in _IABC_ONLY:
                 if getattr(self, name) != getattr(_P, name):
@@ -304,7 +340,8 @@ class Result(NamedTuple):
     length: jax.Array  # () length of `path`
     feasible: jax.Array  # () bool: `path` certified to keep `margin` from every blocked cell
     clearance: jax.Array  # () certified lower bound on the clearance of `path` (capped 1.5)
-    cost: jax.Array  # () colony cost of `waypoints` (length + obstacle penalty)
+    cost: jax.Array  # () colony cost of `waypoints`: the objective (length, time or energy)
+    #                   plus the penalties of the config (obstacles; iabc: current, movers)
     history: jax.Array  # (iterations,) best cost after each iteration
     evaluations: jax.Array  # () int32, cost evaluations the colony counted
     grid_length: jax.Array  # () 8-connected grid route length cell-to-cell (inf: unreachable)
@@ -321,44 +358,16 @@ def _active_movers(scene: Scene, p: Params):
 
 
 def _path_objective(scene: Scene, cfg: Config, p: Params,
-                    still: bool = False) -> colony.Objective:
-    """Path cost with incremental re-evaluation: moving waypoint j changes two segments.
-
-    With time-parameterised mover penalties a move shifts the timing of every later segment,
-    so that case re-evaluates the whole polygon. ``still``: the current is known to be zero
-    everywhere, so the length objective needs no current correction (it would add exactly 0).
-    """
+                    still: bool = False) -> PathObjective:
+    """The incremental path objective with the config's cost. ``still``: the current is
+    known to be zero everywhere, so the length objective needs no current correction (it
+    would add exactly 0)."""
     params = _cost_params(cfg, p)
     if still and params.objective == "length":
         params = params._replace(currents=False)
-    k = cfg.waypoints
-    corners = sdf_corners(scene.sdf)
     timed = params.movers and scene.movers.pos.shape[0] > 0
     active = _active_movers(scene, p) if timed else None
-
-    def full(x):
-        poly = polygon(x.reshape(x.shape[0], k, 2), scene)
-        seg, _ = polygon_terms(poly, scene, params, corners, active)  # (S, K + 1)
-        return jnp.sum(seg, -1), seg
-
-    if timed:
-        return colony.Objective(full, lambda x, dims, aux: full(x))
-
-    def partial(x, dims, seg):
-        s = x.shape[0]
-        poly = polygon(x.reshape(s, k, 2), scene)
-        v = dims // 2 + 1  # polygon vertex that moved
-        rows = jnp.arange(s)
-        prev, here, nxt = poly[rows, v - 1], poly[rows, v], poly[rows, v + 1]
-        c, _ = segment_terms(jnp.stack([prev, here], 1), jnp.stack([here, nxt], 1), scene,
-                             params, corners)
-        # Select rather than scatter: much cheaper on CPU for these small rows.
-        col = jnp.arange(k + 1)[None, :]
-        seg = jnp.where(col == (v - 1)[:, None], c[:, :1],
-                        jnp.where(col == v[:, None], c[:, 1:], seg))
-        return jnp.sum(seg, -1), seg
-
-    return colony.Objective(full, partial)
+    return path_objective(scene, params, waypoints=cfg.waypoints, active=active)
 
 
 def _seed_is_clear(scene: Scene, buffer):
@@ -396,7 +405,15 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
     return jnp.clip(x0, lower, upper), glen, jnp.clip(base.reshape(-1), lower, upper)
 
 
-def _certify_points(shape) -> int:
+def _polished(scene: Scene, cfg: Config, p: Params, still: bool, x0, lo, hi):
+    """The colony's best source after ``cfg.polish`` gradient steps on the path cost."""
+    dense = _path_objective(scene, cfg.replace(penalty_samples=cfg.polish_samples), p, still)
+    x, _ = _polish.polish(lambda x: dense.full(x[None])[0][0], x0, lo, hi, steps=cfg.polish,
+                          learning_rate=p.polish_rate)
+    return x
+
+
+def certify_points(shape) -> int:
     """Points added for certification: pieces stay <= 1 cell for paths up to 3 (H + W) long;
     longer paths are reported infeasible (conservatively) rather than checked less densely."""
     return 3 * (shape[0] + shape[1])
@@ -416,16 +433,20 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     objective = _path_objective(scene, cfg, p, still)
     k_init, k_run = jax.random.split(key)
     x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi, route)
-    state = colony.init(k_init, objective, lo, hi, cfg.num_sources, x0=x0)
     sampler = None
     if cfg.improved:
         # iabc scouts search around the best source instead of the whole box.
-        def sampler(key, st):
+        def sampler(key, st, _):
             return st.best_x + p.init_noise * jax.random.normal(key, st.best_x.shape)
 
-    moves = colony.Moves(group=2, guide=p.guide) if cfg.improved else colony.Moves()
-    state, history = colony.run(state, k_run, objective, lo, hi, iterations=cfg.iterations,
-                                limit=p.limit, sampler=sampler, moves=moves)
+    strategy = colony.ABC(num_sources=cfg.num_sources, num_dims=2 * k,
+                          group=2 if cfg.improved else 1, guided=cfg.improved,
+                          sampler=sampler)
+    cp = colony.ABCParams(lo, hi, p.limit, p.guide)
+    c0, aux0 = objective.full(x0)
+    state = strategy.init(k_init, c0, x0, cp, aux=aux0)
+    state, history = colony.optimize(strategy, objective, state, k_run, cp,
+                                     iterations=cfg.iterations)
 
     # Of the CERTIFY cheapest sources (the best ever seen among them) and the initial seed,
     # take the cheapest whose polygon is certified clear; if none is, the cheapest, which
@@ -436,26 +457,40 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     top = jnp.argsort(costs)[:CERTIFY]
     seed_cost = objective.full(seed[None])[0]
     cand = jnp.concatenate([cand[top], seed[None]], 0)
-    costs = jnp.concatenate([costs[top], colony._clean(seed_cost)], 0)
+    costs = jnp.concatenate([costs[top], colony.clean(seed_cost)], 0)
+    if cfg.polish:  # one more candidate, first in line, certified like the others
+        px = _polished(scene, cfg, p, still, state.best_x, lo, hi)
+        cand = jnp.concatenate([px[None], cand], 0)
+        costs = jnp.concatenate([colony.clean(objective.full(px[None])[0]), costs], 0)
     polys = polygon(cand.reshape(-1, k, 2), scene)
-    extra = _certify_points(scene.shape)
+    extra = certify_points(scene.shape)
     poly_clear = clearance.certify(polys, padded, h, w, extra)
     sailable = jax.vmap(lambda q: jnp.isfinite(currents.travel_time(
         q, scene, max_crab=p.max_crab, extra=extra)))(polys)
     ok = _certified(poly_clear, scene.margin) & sailable
     pick = jnp.argmin(jnp.where(ok, costs, jnp.inf))
     pick = jnp.where(jnp.any(ok), pick, jnp.argmin(costs))
+    if cfg.polish:
+        pick = jnp.where(ok[0], 0, pick)
     poly = polys[pick]
 
+    cost = costs[pick]
     path, _ = smooth.safe_smooth(
         poly, padded, h, w, scene.margin, cfg.smooth, spread=p.smooth_spread,
         rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)
+    # Start == goal: the path stays put (length exactly 0), all waypoints at the start.
+    same = jnp.all(scene.start == scene.goal)
+    still_x = jnp.tile(scene.start, k).astype(cand.dtype)
+    poly = jnp.where(same, polygon(still_x.reshape(k, 2), scene), poly)
+    path = jnp.where(same, jnp.broadcast_to(scene.start, path.shape).astype(path.dtype), path)
+    cost = jnp.where(same, colony.clean(objective.full(still_x[None])[0][0]), cost)
     clear = clearance.certify(path, padded, h, w, extra)
     ttime = currents.travel_time(path, scene, max_crab=p.max_crab, extra=extra)
+    ttime = jnp.where(same, 0.0, ttime)
     feasible = _certified(clear, scene.margin) & jnp.isfinite(ttime)
     return Result(
         waypoints=poly, path=path, length=path_length(path), feasible=feasible,
-        clearance=clear, cost=costs[pick], history=history,
+        clearance=clear, cost=cost, history=history,
         evaluations=state.evaluations, grid_length=glen, travel_time=ttime,
     )
 
@@ -490,15 +525,13 @@ def _route_and_anchors(scene: Scene, buffer, window: int):
 
 
 _route_and_anchors_jit = jax.jit(_route_and_anchors, static_argnums=2)
-_route_and_anchors_batch_jit = jax.jit(jax.vmap(_route_and_anchors, in_axes=(0, None, None)),
-                                       static_argnums=2)
 
 
 def _is_traced(scene: Scene) -> bool:
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(scene))
 
 
-def _size(scenes: Scene, config: Config):
+def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
     """``(config with integer K, seed routes or None)`` for a concrete scene or batch.
 
     The anchors are counted with the config's own ``penalty_buffer`` (params passed to solve
@@ -513,9 +546,16 @@ def _size(scenes: Scene, config: Config):
             "config: waypoints='auto' sizes K from the scene before compiling, which is not "
             "possible under jax.vmap/jit of solve (traced scenes); size the config first, "
             "config = jaxabc.size_config(scenes, config), or give an integer waypoints")
-    buffer = config.penalty_buffer
-    fn = _route_and_anchors_batch_jit if scenes.grid.ndim == 3 else _route_and_anchors_jit
-    route, need = fn(scenes, jnp.asarray(buffer, jnp.result_type(float)), config.window)
+    buffer = jnp.asarray(config.penalty_buffer, jnp.result_type(float))
+    if scenes.grid.ndim == 3:
+        # Chunked like solve_batch itself, so that sizing a long batch stays within memory.
+        b = scenes.grid.shape[0]
+        keys = jax.random.split(jax.random.key(0), b) if keys is None else keys
+        route, need = batching.map_batch(_route_batch, scenes, keys, shared=(buffer,),
+                                         static=(config.window,), chunk=chunk,
+                                         devices=devices)
+    else:
+        route, need = _route_and_anchors_jit(scenes, buffer, config.window)
     k = waypoints_for(int(jnp.max(need)))
     return config.replace(waypoints=k, seed_window=config.window), route
 
@@ -552,9 +592,10 @@ def size_config(scenes: Scene, config: Config | None = None) -> Config:
 def _still_water(scene: Scene) -> bool:
     """True when the scene's current is concrete (not traced) and zero everywhere."""
     cur = scene.current
-    if isinstance(cur, jax.core.Tracer):
+    if isinstance(cur, jax.core.Tracer) or isinstance(scene.current_series, jax.core.Tracer):
         return False
-    return not np.any(np.asarray(cur))
+    series = scene.current_series
+    return not np.any(np.asarray(cur)) and (series is None or not np.any(np.asarray(series)))
 
 
 def _check_scene(scene):
@@ -658,28 +699,62 @@ def solve(scene: Scene, *, key=None, config: Config | None = None,
     return _solve_jit(scene, key, params, config.structure, _still_water(scene), route)
 
 
-def _solve_batch(scenes, keys, params, config, still=False, routes=None):
-    return jax.vmap(lambda s, k, r: _solve(s, k, params, config, still, r))(scenes, keys,
-                                                                            routes)
+def _solve_batch(scenes, keys, params, config, still=False):
+    return jax.vmap(lambda s, k: _solve(s, k, params, config, still))(scenes, keys)
 
 
-_solve_batch_jit = jax.jit(_solve_batch, static_argnums=(3, 4))
+def _solve_batch_routed(batch, keys, params, config, still=False):
+    """``_solve_batch`` with the seed routes that ``waypoints="auto"`` sizing computed."""
+    scenes, routes = batch
+    return jax.vmap(lambda s, r, k: _solve(s, k, params, config, still, r))(scenes, routes,
+                                                                            keys)
+
+
+def _route_batch(scenes, keys, buffer, window):
+    del keys  # map_batch passes keys; the route search is deterministic
+    return jax.vmap(lambda s: _route_and_anchors(s, buffer, window))(scenes)
 
 
 def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
-                params: Params | None = None) -> Result:
+                params: Params | None = None, *, chunk: int | None = None, devices=None,
+                progress: bool = False) -> Result:
     """Solves a stacked batch of scenes (leading axis ``B``), one key per scene.
+
+    Batches of any size run in chunks of one compiled size, each split across the local
+    devices (:mod:`jaxabc.batching`); under an outer ``jit`` the batch is one vmapped solve.
 
     Args:
       scenes: a batched :class:`Scene` (``stack_scenes``).
       keys: ``(B,)`` keys; default ``jax.random.split(jax.random.key(0), B)``.
       config: a :class:`Config`.
       params: the numbers, shared by the batch (:class:`Params`); default ``config.params``.
+      chunk: scenes per compiled call (across all devices); default
+        ``batching.CHUNK_PER_DEVICE`` per device. Larger batches stream through chunks of
+        this size, the last one padded, with results collected on the host.
+      devices: ``None`` (all local devices), a count, or a list of devices; the batch axis
+        of each chunk is sharded over them.
+      progress: show a progress bar over the scenes (needs tqdm, ``jaxabc[progress]``).
 
     Returns:
-      A batched :class:`Result`; element ``b`` equals ``solve(scenes[b], key=keys[b])``
-      with the batch's ``K`` (``waypoints="auto"`` picks one ``K`` for the whole batch,
-      that of the scene whose route needs the most waypoints).
+      A batched :class:`Result`; element ``b`` is the run of ``solve(scenes[b],
+      key=keys[b])`` with the batch's ``K`` (``waypoints="auto"`` picks one ``K`` for the
+      whole batch, that of the scene whose route needs the most waypoints): the same
+      algorithm, key and numbers, but not bit-identical. XLA
+      vectorises a batch differently from a single scene, so float32 results differ in the
+      last digits, and since the colony's greedy choices compare costs, such a difference
+      can steer a run a little elsewhere. Measured on 48 random 20x20 scenes with
+      ``Config()``: 44 paths differ, no ``feasible`` flag differs, lengths agree within
+      ``8e-4`` relative (median ``1e-6``); with the tests' small config, within ``3e-6``.
+      ``tests/test_solve.py`` checks equal feasibility and lengths within ``1e-3``
+      relative.
+
+    Examples:
+      >>> import jaxabc
+      >>> batch = jaxabc.stack_scenes([jaxabc.scenes.paper(i) for i in (1, 2, 3)])
+      >>> cfg = jaxabc.Config(num_sources=12, waypoints=6, iterations=40)
+      >>> r = jaxabc.solve_batch(batch, config=cfg)
+      >>> r.length.shape, bool(r.feasible.all())
+      ((3,), True)
     """
     _check_scene(scenes)
     if scenes.grid.ndim != 3:
@@ -690,11 +765,15 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
         raise TypeError("keys: got a Config; pass it by name, solve_batch(scenes, "
                         "config=cfg), or give the keys second")
     config = _check_config(config)
-    config, routes = _size(scenes, config)
-    params = _check_params(params, config)
     if keys is None:
         keys = jax.random.split(jax.random.key(0), b)
     else:
         keys = _check_key(keys, "keys", batch=b)
-    return _solve_batch_jit(scenes, keys, params, config.structure, _still_water(scenes),
-                            routes)
+    config, routes = _size(scenes, config, keys, chunk, devices)
+    params = _check_params(params, config)
+    static = (config.structure, _still_water(scenes))
+    if routes is None:
+        return batching.map_batch(_solve_batch, scenes, keys, shared=(params,), static=static,
+                                  chunk=chunk, devices=devices, progress=progress)
+    return batching.map_batch(_solve_batch_routed, (scenes, routes), keys, shared=(params,),
+                              static=static, chunk=chunk, devices=devices, progress=progress)

@@ -1,0 +1,107 @@
+"""jaxabc.batching: chunked, padded batches give the one-call result.
+
+Sharding over two devices is tested in test_distributed.py, whose two processes have two
+host devices each (one child compilation serves both checks)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxabc
+from jaxabc import batching
+
+
+def _np(tree):
+    return jax.tree_util.tree_map(np.asarray, tree)
+
+
+@pytest.fixture(scope="module")
+def reference(key, small_cfg):
+    # test_solve's batch (built-in scenes 1-3, small_cfg): one compilation serves both.
+    scenes = jaxabc.stack_scenes([jaxabc.scenes.paper(i) for i in (1, 2, 3)])
+    keys = jax.random.split(jax.random.fold_in(key, 7), 3)
+    return scenes, keys, _np(jaxabc.solve_batch(scenes, keys, small_cfg))
+
+
+def _assert_same(a, b, rtol=1e-5):
+    """Same feasibility and evaluation counts, lengths and paths within ``rtol``."""
+    np.testing.assert_array_equal(a.feasible, b.feasible)
+    np.testing.assert_array_equal(a.evaluations, b.evaluations)
+    np.testing.assert_allclose(a.length, b.length, rtol=rtol)
+    np.testing.assert_allclose(a.path, b.path, rtol=rtol, atol=1e-4)
+    np.testing.assert_allclose(a.history, b.history, rtol=rtol)
+
+
+def test_chunked_solve_equals_one_call_and_reports_progress(reference, small_cfg, monkeypatch):
+    scenes, keys, ref = reference
+    seen = []
+
+    class Recorder:
+        def __init__(self, total, **kw):
+            seen.append(("total", total))
+
+        def update(self, n=1):
+            seen.append(("update", n))
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            seen.append(("closed", 0))
+
+    monkeypatch.setattr(batching._progress, "bar", lambda total, **kw: Recorder(total, **kw))
+    # Five scenes (1, 2, 3, 1, 2) in chunks of three: two calls of the reference's compiled
+    # size, the last one padded with a copy of the last scene.
+    order = np.array([0, 1, 2, 0, 1])
+    five = jax.tree_util.tree_map(lambda a: a[order], scenes)
+    r = _np(jaxabc.solve_batch(five, keys[order], small_cfg, chunk=3, progress=True))
+    assert r.length.shape == (5,) and r.path.shape[1:] == ref.path.shape[1:]
+    _assert_same(r, jax.tree_util.tree_map(lambda a: a[order], ref))
+    assert seen == [("total", 5), ("update", 3), ("update", 2), ("closed", 0)]
+
+
+def test_layout_pads_to_equal_device_multiple_chunks():
+    for total in (1, 5, 255, 256, 257, 1000, 10_000):
+        for chunk in (1, 3, 256):
+            for nd in (1, 2, 3):
+                n, size = batching.chunk_layout(total, chunk, nd)
+                assert size % nd == 0
+                assert size <= max(chunk, nd) + nd - 1
+                assert (n - 1) * size < total <= n * size  # no chunk of padding only
+    with pytest.raises(ValueError, match="chunk"):
+        batching.chunk_layout(10, 0)
+
+
+def test_map_batch_keeps_order_under_padding_and_outer_jit():
+    def f(x, k):
+        return {"x": x * 10, "u": jax.vmap(jax.random.uniform)(k)}
+
+    x = jnp.arange(7.0)
+    keys = jax.random.split(jax.random.key(3), 7)
+    whole = batching.map_batch(f, x, keys)
+    for chunk in (1, 2, 3, 7, 100):
+        part = batching.map_batch(f, x, keys, chunk=chunk)
+        np.testing.assert_array_equal(part["x"], np.arange(7.0) * 10)
+        np.testing.assert_array_equal(part["u"], whole["u"])
+    traced = jax.jit(lambda a, k: batching.map_batch(f, a, k, chunk=2))(x, keys)
+    np.testing.assert_array_equal(traced["u"], whole["u"])
+    raw = batching.map_batch(f, x, jax.random.key_data(keys), chunk=3)  # uint32 keys
+    np.testing.assert_array_equal(raw["x"], np.arange(7.0) * 10)
+
+
+def test_bad_arguments(tiny_scene):
+    keys = jax.random.split(jax.random.key(0), 3)
+    with pytest.raises(ValueError, match="keys"):
+        batching.map_batch(lambda x, k: x, jnp.zeros(4), keys)
+    with pytest.raises(TypeError, match="progress"):
+        batching.map_batch(lambda x, k: x, jnp.zeros(3), keys, progress=1)
+    with pytest.raises(ValueError, match="devices"):
+        batching.local_mesh(len(jax.local_devices()) + 1)
+    with pytest.raises(TypeError, match="devices"):
+        batching.local_mesh("all")
+    batch = jaxabc.stack_scenes([tiny_scene, tiny_scene])
+    with pytest.raises(TypeError, match="config"):
+        jaxabc.solve_batch(batch, config={"iterations": 3})
