@@ -45,7 +45,7 @@ def sections(quick: bool, peers_python: str | None):
         ("peers", "Against MealPy's OriginalABC and the grid / any-angle optima", "peers.py",
          peers),
         ("movingai", "MovingAI benchmark maps", "movingai.py",
-         ["--n", "10", "--n-arena", "10"] if q else []),
+         ["--n", "10", "--n-arena", "10", "--n-large", "8"] if q else []),
         ("movers_speed", "Moving obstacles: 1000 rollouts, before and after", "movers.py",
          ["--only", "speed"] + (["--speed-rollouts", "50"] if q else ["--envs", "3"])),
         ("movers_suite", "Moving obstacles: generated scenes, held-out seeds", "movers.py",

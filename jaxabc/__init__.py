@@ -19,7 +19,7 @@ from jaxabc.avoidance import AvoidParams, Rollout, simulate, simulate_batch
 from jaxabc.cost import CostParams, path_cost, path_length
 from jaxabc.currents import travel_time
 from jaxabc.movers import Movers
-from jaxabc.planner import Config, Params, Result, solve, solve_batch
+from jaxabc.planner import Config, Params, Result, size_config, solve, solve_batch
 from jaxabc.scene import (
     Scene,
     pad_grid,
@@ -70,6 +70,7 @@ __all__ = [
     "serial_to_xy",
     "simulate",
     "simulate_batch",
+    "size_config",
     "smooth",
     "solve",
     "solve_batch",

@@ -78,6 +78,8 @@ def _config(items):
         try:
             if "None" in typ and v.lower() == "none":
                 kw[k] = None
+            elif "str" in typ and v == "auto":  # waypoints=auto
+                kw[k] = v
             elif typ.startswith("int"):
                 kw[k] = int(v)
             elif typ.startswith("float"):
