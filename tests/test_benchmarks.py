@@ -88,9 +88,10 @@ def _run(monkeypatch, capsys, name, argv):
     return capsys.readouterr().out
 
 
-TINY = ["--sources", "4", "--waypoints", "2", "--iterations", "2"]
+# One iteration: the "fixed part" solve (iterations=1) is then the full solve, one compile.
+TINY = ["--sources", "2", "--waypoints", "1", "--iterations", "1"]
 
 
 def test_throughput_runs_at_tiny_sizes(monkeypatch, capsys):
-    out = _run(monkeypatch, capsys, "throughput.py", ["--batch", "2", "--repeats", "1", *TINY])
+    out = _run(monkeypatch, capsys, "throughput.py", ["--batch", "1", "--repeats", "1", *TINY])
     assert "naive: full path re-evaluation per move" in out and "x incremental" in out
