@@ -216,11 +216,13 @@ def main():
     from jaxabc import clearance, planner
     from jaxabc.scene import SDF_RES
 
-    cfg = jaxabc.Config()
+    scenes = [jaxabc.scenes.paper(i) for i in range(1, 5)]
+    # One K for the four scenes (what solve_batch's waypoints="auto" picks), so that MealPy
+    # searches the same dimension.
+    cfg = jaxabc.size_config(jaxabc.stack_scenes(scenes), jaxabc.Config())
     configs = {"jaxabc default (init=grid)": cfg,
                "jaxabc init=uniform": cfg.replace(init="uniform")}
     n_seeds = args.seeds
-    scenes = [jaxabc.scenes.paper(i) for i in range(1, 5)]
     ns = len(scenes)
     bsz = -(-max(args.batch, ns * n_seeds) // ns) * ns  # a multiple of 4, >= 4 * seeds
     batch = jaxabc.stack_scenes([scenes[b % ns] for b in range(bsz)])

@@ -45,6 +45,9 @@ def main():
     cfg = jaxabc.Config(**_util.overrides(args))
     scenes = jaxabc.scenes.random_batch(jax.random.key(2024), b, (20, 20), (0.1, 0.3))
     keys = jax.random.split(jax.random.key(0), b)
+    # waypoints="auto": the K (and seed window) that solve_batch picks for this batch, so that
+    # the colony-only rows below run at the same size.
+    cfg = jaxabc.size_config(scenes, cfg)
 
     def solve_fn(c):
         return lambda s, k: jaxabc.solve_batch(s, k, c)  # jit-compiled inside
