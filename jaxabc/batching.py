@@ -90,7 +90,8 @@ def chunk_layout(total: int, chunk: int, num_devices: int = 1) -> tuple[int, int
     return -(-total // size), size
 
 
-def _is_traced(tree) -> bool:
+def is_traced(tree) -> bool:
+    """Whether any leaf of ``tree`` is a JAX tracer (the call runs under ``jit``/``vmap``)."""
     return any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(tree))
 
 
@@ -153,7 +154,7 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
     if not isinstance(progress, bool):
         raise TypeError(f"progress: expected True or False, got {progress!r}")
     shared = tuple(shared)
-    if _is_traced((batch, keys, shared)):
+    if is_traced((batch, keys, shared)):
         return fn(batch, keys, *shared, *static)
     leaves = jax.tree_util.tree_leaves(batch)
     total = leaves[0].shape[0]

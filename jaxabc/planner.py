@@ -527,10 +527,6 @@ def _route_and_anchors(scene: Scene, buffer, window: int):
 _route_and_anchors_jit = jax.jit(_route_and_anchors, static_argnums=2)
 
 
-def _is_traced(scene: Scene) -> bool:
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(scene))
-
-
 def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
     """``(config with integer K, seed routes or None)`` for a concrete scene or batch.
 
@@ -541,7 +537,7 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
     if config.init != "grid":
         # No grid route to measure: the straight line needs no anchors.
         return config.replace(waypoints=WAYPOINT_SIZES[0], seed_window=config.window), None
-    if _is_traced(scenes):
+    if batching.is_traced(scenes):
         raise ValueError(
             "config: waypoints='auto' sizes K from the scene before compiling, which is not "
             "possible under jax.vmap/jit of solve (traced scenes); size the config first, "
