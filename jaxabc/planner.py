@@ -30,10 +30,23 @@ INITS = ("grid", "uniform", "line")
 # next multiple of the largest.
 WAYPOINT_SIZES = (8, 12, 16, 24, 32, 48, 64, 96, 128)
 # Line-of-sight window (route steps) of the seed's string pulling: an explicit integer K keeps
-# the original 16; "auto" looks further (fewer anchors on long, open routes). Chords are
-# checked at 4 points per window step.
+# the original 16; "auto" looks further on larger maps (fewer anchors on long, open routes),
+# up to 64 steps (:func:`auto_window`). Chords are checked at 4 points per window step, so the
+# seed's cost grows with the square of the window.
 SEED_WINDOW = 16
 AUTO_SEED_WINDOW = 64
+
+
+def auto_window(shape) -> int:
+    """The seed window that ``waypoints="auto"`` uses on an ``(H, W)`` map: ``max(H, W)``
+    route steps (a straight route across the map), within ``[16, 64]``. On 20x20 maps a
+    longer window finds no fewer anchors (measured on 768 random maps) but costs 10x more.
+
+    Examples:
+      >>> [auto_window(s) for s in ((8, 8), (20, 20), (48, 64), (256, 256))]
+      [16, 20, 64, 64]
+    """
+    return int(min(AUTO_SEED_WINDOW, max(SEED_WINDOW, max(shape[-2:]))))
 
 
 _COST = CostParams()
@@ -130,7 +143,8 @@ class Config:
         has ``K + 2`` rows. Under your own ``jax.vmap``/``jit`` of :func:`solve`, ``K``
         cannot depend on traced scenes: size the config first with :func:`size_config`.
       seed_window: route steps that one seed chord may span (string pulling of the grid
-        route); ``None``: 16 for an integer ``waypoints``, 64 for ``"auto"``.
+        route); ``None``: 16 for an integer ``waypoints``; for ``"auto"``, the map's larger
+        side within ``[16, 64]`` (:func:`auto_window`).
       iterations: ABC cycles.
       limit: trials before a source is abandoned to a scout; ``None`` = ``S * 2K / 2``.
       smooth: ``"bspline"`` (collision-safe uniform B-spline, the paper's Advanced_sprcv),
@@ -424,6 +438,32 @@ def _certified(clear, margin):
     return (clear >= margin) & (clear > 0)
 
 
+def _clear_and_sailable(poly, scene: Scene, padded, extra: int, max_crab):
+    """Whether the polygon ``(K + 2, 2)`` is certified clear and can be sailed."""
+    h, w = scene.shape
+    clear = clearance.certify(poly, padded, h, w, extra)
+    sail = jnp.isfinite(currents.travel_time(poly, scene, max_crab=max_crab, extra=extra))
+    return _certified(clear, scene.margin) & sail
+
+
+def _first_certified(polys, order, scene: Scene, padded, extra: int, max_crab):
+    """Index of the first of ``polys[order]`` that certifies, or -1 when none does."""
+    n = polys.shape[0]
+
+    def cond(c):
+        i, found = c
+        return (found < 0) & (i < n)
+
+    def body(c):
+        i, found = c
+        j = order[i]
+        ok = _clear_and_sailable(polys[j], scene, padded, extra, max_crab)
+        return i + 1, jnp.where(ok, j, found)
+
+    _, found = jax.lax.while_loop(cond, body, (jnp.asarray(0), jnp.asarray(-1, order.dtype)))
+    return found
+
+
 def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
            route=None) -> Result:
     h, w = scene.shape
@@ -464,14 +504,13 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
         costs = jnp.concatenate([colony.clean(objective.full(px[None])[0]), costs], 0)
     polys = polygon(cand.reshape(-1, k, 2), scene)
     extra = certify_points(scene.shape)
-    poly_clear = clearance.certify(polys, padded, h, w, extra)
-    sailable = jax.vmap(lambda q: jnp.isfinite(currents.travel_time(
-        q, scene, max_crab=p.max_crab, extra=extra)))(polys)
-    ok = _certified(poly_clear, scene.margin) & sailable
-    pick = jnp.argmin(jnp.where(ok, costs, jnp.inf))
-    pick = jnp.where(jnp.any(ok), pick, jnp.argmin(costs))
-    if cfg.polish:
-        pick = jnp.where(ok[0], 0, pick)
+    # Candidates in order of preference (the polished one first, then by cost): the first
+    # that certifies is the pick. Certifying them one at a time, stopping at the first clear
+    # one, usually certifies one or two polygons instead of all of them.
+    first = jnp.arange(costs.shape[0]) == 0
+    order = jnp.argsort(jnp.where(first, -jnp.inf, costs) if cfg.polish else costs)
+    pick = _first_certified(polys, order, scene, padded, extra, p.max_crab)
+    pick = jnp.where(pick < 0, jnp.argmin(costs), pick)
     poly = polys[pick]
 
     cost = costs[pick]
@@ -534,6 +573,8 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
     may be traced); the routes do not depend on it."""
     if not config.auto:
         return config, None
+    if config.seed_window is None:
+        config = config.replace(seed_window=auto_window(scenes.grid.shape))
     if config.init != "grid":
         # No grid route to measure: the straight line needs no anchors.
         return config.replace(waypoints=WAYPOINT_SIZES[0], seed_window=config.window), None

@@ -34,6 +34,10 @@ import numpy as np
 from jaxabc import clearance
 
 MODES = ("none", "bezier", "bspline")
+# Clearance samples per curve piece in the smoother's Lipschitz check. Pieces are short
+# (a span of 8 samples on a 20x20 map is ~0.07 cells), so 2 samples lose at most ~0.02 cells
+# of clearance to the bound at half the cost of 4.
+CHECK_SAMPLES = 2
 
 
 @functools.cache
@@ -191,7 +195,8 @@ def safe_smooth(poly, padded, height: int, width: int, margin, mode: str, *,
         # The cheap Lipschitz bound is conservative: a piece it passes is clear. The planner
         # still certifies the final path itself (which can fail, e.g. for a path too long
         # for the certification's point budget, and is then reported infeasible).
-        return clearance.lipschitz_clearance(path, padded, height, width) < margin
+        return clearance.lipschitz_clearance(path, padded, height, width,
+                                             samples=CHECK_SAMPLES) < margin
 
     for r in range(rounds):
         bad = check(curve(poly, f, mode, order=order, samples=samples))

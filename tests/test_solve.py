@@ -604,7 +604,8 @@ def test_auto_waypoints_sizes_k_from_the_route(tiny_scene):
     assert cfg.auto
     sized = jaxabc.size_config(tiny_scene, cfg)
     k = sized.waypoints
-    assert k in jaxabc.planner.WAYPOINT_SIZES and sized.window == jaxabc.planner.AUTO_SEED_WINDOW
+    assert k in jaxabc.planner.WAYPOINT_SIZES
+    assert sized.window == jaxabc.planner.auto_window(tiny_scene.shape)
     assert jaxabc.size_config(tiny_scene, sized) is sized  # integer K: unchanged
     r = _np(jaxabc.solve(tiny_scene, config=cfg))
     assert r.waypoints.shape == (k + 2, 2)
