@@ -13,7 +13,10 @@ process on the same batch:
 
 It also times the colony loop alone (uniform start, the planner's path objective) twice: with
 the incremental two-segment update of :func:`jaxabc.cost.path_objective` and with a naive
-objective that re-evaluates the whole path after every move, as a ratio.
+objective that re-evaluates the whole path after every move, as a ratio; the stages of the
+fixed part one by one (each jitted and vmapped alone over the batch); the previous default
+numbers (``iterations=200, polish=0``) in the same process; and a batch of ``--large`` scenes
+(streamed in chunks) against batch ``--batch`` per scene.
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _util  # noqa: E402
 
 import jaxabc  # noqa: E402
-from jaxabc import colony  # noqa: E402
+from jaxabc import clearance, colony, currents, planner, smooth  # noqa: E402
+from jaxabc.cost import polygon  # noqa: E402
 
 
 def main():
@@ -39,10 +43,11 @@ def main():
     ap.add_argument("--sources", type=int, default=None, help="override Config.num_sources")
     ap.add_argument("--waypoints", type=int, default=None, help="override Config.waypoints")
     ap.add_argument("--iterations", type=int, default=None, help="override Config.iterations")
+    ap.add_argument("--large", type=int, default=1024, help="large batch (0: skip)")
     ap.add_argument("--md", default=None, help="also write the table to this Markdown file")
     args = ap.parse_args()
     b = args.batch
-    cfg = jaxabc.Config(**_util.overrides(args))
+    cfg = base_cfg = jaxabc.Config(**_util.overrides(args))
     scenes = jaxabc.scenes.random_batch(jax.random.key(2024), b, (20, 20), (0.1, 0.3))
     keys = jax.random.split(jax.random.key(0), b)
     # waypoints="auto": the K (and seed window) that solve_batch picks for this batch, so that
@@ -53,7 +58,8 @@ def main():
         return lambda s, k: jaxabc.solve_batch(s, k, c)  # jit-compiled inside
 
     comp, full, res = _util.timed(solve_fn(cfg), scenes, keys, repeats=args.repeats)
-    _, fixed, _ = _util.timed(solve_fn(cfg.replace(iterations=1)), scenes, keys,
+    # The polish is timed with the fixed stages below; here the fixed part is without it.
+    _, fixed, _ = _util.timed(solve_fn(cfg.replace(iterations=1, polish=0)), scenes, keys,
                               repeats=args.repeats)
 
     s, d, t = cfg.num_sources, cfg.dim, cfg.iterations
@@ -112,7 +118,22 @@ def main():
     _, inc_loop, _ = _util.timed(colony_loop(incremental), scenes, keys, repeats=nrep)
     _, naive_loop, _ = _util.timed(colony_loop(naive), scenes, keys, repeats=nrep)
 
-    loop = full - fixed
+    _, old_default, old_res = _util.timed(solve_fn(cfg.replace(iterations=200, polish=0)),
+                                          scenes, keys, repeats=max(1, args.repeats // 2))
+    stages = _fixed_stages(scenes, keys, cfg, args.repeats)
+    large = None
+    if args.large:
+        lscenes = jaxabc.scenes.random_batch(jax.random.key(2025), args.large, (20, 20),
+                                             (0.1, 0.3))
+        lkeys = jax.random.split(jax.random.key(1), args.large)
+        lcfg = base_cfg  # sized for its own batch
+        _, lt, lres = _util.timed(solve_fn(lcfg), lscenes, lkeys, repeats=1)
+        head = jax.tree_util.tree_map(lambda a: a[:b], lscenes)
+        _, st, _ = _util.timed(solve_fn(lcfg), head, lkeys[:b], repeats=1)
+        large = (lt, st, lres)
+
+    pol = dict(stages).get("polish", 0.0)
+    loop = full - fixed - pol
     cost_eval = max(loop - book, 0.0)
     feas = float(jnp.mean(res.feasible))
     rows = [
@@ -120,6 +141,8 @@ def main():
          f"{b / full:.0f}", "100 %"],
         ["  fixed: grid search, seeding, certification, smoothing", f"{fixed * 1e3:.0f}",
          f"{fixed / b * 1e3:.2f}", "", f"{fixed / full * 100:.0f} %"],
+        ["  gradient polish (fixed stages table)", f"{pol * 1e3:.0f}", f"{pol / b * 1e3:.2f}", "",
+         f"{pol / full * 100:.0f} %"],
         ["  colony loop: cost evaluation", f"{cost_eval * 1e3:.0f}",
          f"{cost_eval / b * 1e3:.2f}", "", f"{cost_eval / full * 100:.0f} %"],
         ["  colony loop: bookkeeping + random numbers", f"{book * 1e3:.0f}",
@@ -132,14 +155,104 @@ def main():
          f"{naive_loop * 1e3:.0f}", f"{naive_loop / b * 1e3:.2f}", f"{b / naive_loop:.0f}",
          f"{naive_loop / inc_loop:.2f}x incremental"],
     ]
+    rows.append(["previous default numbers: iterations=200, polish=0 (same process)",
+                 f"{old_default * 1e3:.0f}", f"{old_default / b * 1e3:.2f}",
+                 f"{b / old_default:.0f}", f"{old_default / full * 100:.0f} %"])
     print(f"machine: {_util.machine()}")
     print(f"batch: {b} random 20x20 scenes, density 10-30 %; config: S={s}, K={cfg.waypoints},"
           f" T={t}, smooth={cfg.smooth}; feasible {feas * 100:.1f} %")
     print(f"compile + first run: {comp:.1f} s; timings are medians of {args.repeats} runs")
     out = _util.table(["part", "batch ms", "ms / scene", "scenes / s", "share"], rows)
     print(out)
+    print()
+    print(f"**Fixed stages one by one** (each jitted and vmapped alone over the batch, K = "
+          f"{cfg.waypoints}; shares of the full solve above)")
+    print()
+    names = {"polish": f"gradient polish ({cfg.polish} steps, {cfg.polish_samples} samples "
+                       f"per segment)"}
+    srows = [[names.get(name, name), f"{t * 1e3:.0f}", f"{t / b * 1e3:.2f}",
+              f"{t / full * 100:.0f} %"] for name, t in stages]
+    out2 = _util.table(["stage", "batch ms", "ms / scene", "share of full solve"], srows)
+    print(out2)
+    out += "\n\n" + out2
+    if large is not None:
+        lt, st, lres = large
+        n = args.large
+        print()
+        out3 = _util.table(
+            ["batch (another seed)", "K", "ms / scene", "scenes / s", "feasible"],
+            [[b, "", f"{st / b * 1e3:.2f}", f"{b / st:.0f}", ""],
+             [n, int(lres.waypoints.shape[-2]) - 2, f"{lt / n * 1e3:.2f}", f"{n / lt:.0f}",
+              f"{float(jnp.mean(lres.feasible)) * 100:.1f} %"]])
+        print(f"**Large batch**: {n} scenes streamed through chunks of "
+              f"{jaxabc.batching.CHUNK_PER_DEVICE} per device, against its first {b} alone "
+              f"(one run each)")
+        print()
+        print(out3)
+        out += "\n\n" + out3
     if args.md:
         Path(args.md).write_text(out + "\n")
+
+
+def _fixed_stages(scenes, keys, cfg, repeats):
+    """``[(stage, median s)]`` of the fixed stages, each jitted and vmapped alone."""
+    p = cfg.params
+    k = cfg.waypoints
+    f = jax.jit(jax.vmap(lambda s: planner._route_and_anchors(s, p.penalty_buffer,
+                                                              cfg.window)))
+    out = []
+    _, t, routes = _util.timed(f, scenes, repeats=repeats)
+    out.append(("grid route and anchor count (sizing K)", t))
+
+    def seed(s, r, kk):
+        h, w = s.shape
+        lo = jnp.tile(jnp.stack([s.margin, s.margin]), k)
+        hi = jnp.tile(jnp.stack([w - s.margin, h - s.margin]), k)
+        return planner._initial_sources(kk, s, cfg, p, lo, hi, r)[2]
+
+    _, t, seeds = _util.timed(jax.jit(jax.vmap(seed)), scenes, routes[0], keys,
+                              repeats=repeats)
+    out.append(("seeding: string pulling and initial sources", t))
+
+    def cert_poly(s, x):
+        h, w = s.shape
+        pad = clearance.pad_blocked(s.grid)
+        q = polygon(x.reshape(k, 2), s)
+        return planner._clear_and_sailable(q, s, pad, planner.certify_points(s.shape),
+                                           p.max_crab)
+
+    _, t, _ = _util.timed(jax.jit(jax.vmap(cert_poly)), scenes, seeds, repeats=repeats)
+    out.append(("certify one candidate polygon (clearance and sailability)", t))
+
+    def smoothed(s, x):
+        h, w = s.shape
+        pad = clearance.pad_blocked(s.grid)
+        return smooth.safe_smooth(polygon(x.reshape(k, 2), s), pad, h, w, s.margin,
+                                  cfg.smooth, spread=p.smooth_spread, rounds=cfg.smooth_rounds,
+                                  order=cfg.bspline_order, samples=cfg.smooth_samples)[0]
+
+    _, t, paths = _util.timed(jax.jit(jax.vmap(smoothed)), scenes, seeds, repeats=repeats)
+    out.append((f"collision-safe smoothing ({cfg.smooth}, {cfg.smooth_rounds} rounds)", t))
+
+    def cert_path(s, q):
+        h, w = s.shape
+        pad = clearance.pad_blocked(s.grid)
+        extra = planner.certify_points(s.shape)
+        return (clearance.certify(q, pad, h, w, extra),
+                currents.travel_time(q, s, max_crab=p.max_crab, extra=extra))
+
+    _, t, _ = _util.timed(jax.jit(jax.vmap(cert_path)), scenes, paths, repeats=repeats)
+    out.append(("certify the smoothed path (clearance and travel time)", t))
+    if cfg.polish:
+        def polished(s, x):
+            h, w = s.shape
+            lo = jnp.tile(jnp.stack([s.margin, s.margin]), k)
+            hi = jnp.tile(jnp.stack([w - s.margin, h - s.margin]), k)
+            return planner._polished(s, cfg, p, False, x, lo, hi)
+
+        _, t, _ = _util.timed(jax.jit(jax.vmap(polished)), scenes, seeds, repeats=repeats)
+        out.append(("polish", t))
+    return out
 
 
 if __name__ == "__main__":

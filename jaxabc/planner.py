@@ -145,7 +145,8 @@ class Config:
       seed_window: route steps that one seed chord may span (string pulling of the grid
         route); ``None``: 16 for an integer ``waypoints``; for ``"auto"``, the map's larger
         side within ``[16, 64]`` (:func:`auto_window`).
-      iterations: ABC cycles.
+      iterations: ABC cycles (default 50: with the polish, more cycles buy no shorter paths
+        on 20x20 maps, ``docs/benchmarks.md``).
       limit: trials before a source is abandoned to a scout; ``None`` = ``S * 2K / 2``.
       smooth: ``"bspline"`` (collision-safe uniform B-spline, the paper's Advanced_sprcv),
         ``"bezier"`` (quadratic Bezier corners) or ``"none"`` (the waypoint polygon).
@@ -171,8 +172,9 @@ class Config:
       screen_usv, screen_line: iabc's screening thresholds ``d*_obs-USV`` and ``d*_obs-st``
         (Eq. 8-10), cells.
       mover_weight, mover_clearance, mover_horizon: iabc's moving-obstacle penalty.
-      polish: gradient steps (:mod:`jaxabc.polish`) on the colony's best polygon; 0 = off.
-        The polished polygon is taken when it is certified clear, else the colony's stands.
+      polish: gradient steps (:mod:`jaxabc.polish`) on the colony's best polygon (default
+        100); 0 = off. The polished polygon is taken when it is certified clear, else the
+        colony's stands.
       polish_rate: initial Adam step of the polish, cells (cosine-decayed to 0).
       polish_samples: obstacle-penalty samples per segment in the polish's cost.
 
@@ -182,7 +184,7 @@ class Config:
 
     num_sources: int = 32
     waypoints: int | str = "auto"
-    iterations: int = 200
+    iterations: int = 50
     limit: int | None = None
     smooth: str = "bspline"
     bspline_order: int = 4
@@ -203,9 +205,9 @@ class Config:
     mover_weight: float = _P.mover_weight
     mover_clearance: float = _P.mover_clearance
     mover_horizon: float = _P.mover_horizon
-    polish: int = 0
+    polish: int = 100
     polish_rate: float = _P.polish_rate
-    polish_samples: int = 64
+    polish_samples: int = 24
     seed_window: int | None = None
 
     def __post_init__(self):

@@ -31,4 +31,4 @@ def tiny_scene():
 @pytest.fixture(scope="session")
 def small_cfg():
     # One small config for all planner tests, so the jitted solve compiles once per grid shape.
-    return jaxabc.Config(num_sources=12, waypoints=6, iterations=40)
+    return jaxabc.Config(num_sources=12, waypoints=6, iterations=40, polish=0)

@@ -47,7 +47,8 @@ def polished(small_cfg, key):
 
 
 def test_polish_after_the_same_colony_gives_certified_cheaper_paths(polished, small_cfg):
-    dense = small_cfg.replace(penalty_samples=64).cost_params
+    # The cost the polish descends: the colony's, with the polish's penalty samples.
+    dense = small_cfg.replace(penalty_samples=small_cfg.polish_samples).cost_params
     gain = []
     for scene, base, pol in polished:
         # The colony ran exactly as without the polish.

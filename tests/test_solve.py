@@ -629,3 +629,22 @@ def test_auto_waypoints_batch_takes_the_largest_and_vmap_needs_sizing(tiny_scene
     assert jaxabc.size_config(both, cfg).waypoints == k_long
     with pytest.raises(ValueError, match="size_config"):
         jax.vmap(lambda s: jaxabc.solve(s, config=cfg))(both)
+
+
+def test_candidates_are_certified_in_order_until_the_first_clear_one(tiny_scene):
+    from jaxabc import clearance, planner
+
+    s, g = (0.5, 7.5), (7.5, 0.5)
+    polys = np.array([[s, (3.0, 5.0), (5.0, 3.0), g],  # straight across the wall
+                      [s, (5.5, 7.5), (5.5, 0.5), g],  # through the gap
+                      [s, (5.5, 7.5), (5.2, 0.5), g],  # through the gap, skewed
+                      [s, (4.0, 7.5), (4.0, 0.5), g]], np.float32)  # into the wall
+    clear = [ref.polyline_clearance(tiny_grid(), p.astype(float)) >= 0.1 for p in polys]
+    assert clear == [False, True, True, False]  # the reference's verdicts
+    padded = clearance.pad_blocked(tiny_scene.grid)
+    extra = planner.certify_points(tiny_scene.shape)
+    first = jax.jit(lambda o: planner._first_certified(
+        jnp.asarray(polys), o, tiny_scene, padded, extra, jnp.float32(math.pi / 3)))
+    for order in ([0, 3, 2, 1], [3, 1, 2, 0], [0, 3]):
+        want = next((j for j in order if clear[j]), -1)
+        assert int(first(jnp.asarray(order))) == want
