@@ -212,6 +212,50 @@ def certify(path, padded, height, width, extra: int):
     return jnp.min(polyline_clearance(dense, padded, height, width), -1)
 
 
+def certify_fast(path, padded, height, width, extra: int, *, exact: int = 32,
+                 samples: int = 2):
+    """Certified lower bound of the clearance of a polyline ``(..., M, 2)`` (capped at
+    ``PIECE_CAP``), at a fraction of the cost of :func:`certify`.
+
+    The polyline is :func:`densify`-ed with ``extra`` points, as in :func:`certify`; every
+    piece gets the cheap :func:`lipschitz_clearance` bound, and the ``exact`` pieces with the
+    lowest bounds get the exact piece clearance. The result is the smaller of their exact
+    clearance and the lowest bound among the other pieces, so it is a lower bound always,
+    and equal to :func:`certify` whenever no more than ``exact`` pieces have a bound below
+    it (on paths that keep a margin, only pieces near the closest approaches do). Pieces
+    longer than one cell (paths longer than ``extra``) keep their bound instead of counting
+    as clearance 0.
+
+    Returns:
+      ``(...)`` a lower bound of the smallest clearance along the polyline, ``>= 0``.
+
+    Examples:
+      >>> import numpy as np, jax.numpy as jnp
+      >>> from jaxabc import clearance
+      >>> g = np.zeros((4, 4), bool); g[1, 1] = True
+      >>> pad = clearance.pad_blocked(g)
+      >>> path = jnp.array([[0.5, 0.5], [3.5, 3.5]])
+      >>> fast = clearance.certify_fast(path, pad, 4, 4, 24)
+      >>> bool(jnp.allclose(fast, clearance.certify(path, pad, 4, 4, 24)))
+      True
+    """
+    dense = densify(path, extra)
+    bound = jnp.minimum(lipschitz_clearance(dense, padded, height, width, samples=samples),
+                        PIECE_CAP)  # (..., P)
+    p = bound.shape[-1]
+    n = min(exact, p)
+    neg, idx = jax.lax.top_k(-bound, min(n + 1, p))
+    sel = idx[..., :n, None]
+    a = jnp.take_along_axis(dense[..., :-1, :], sel, -2)
+    b = jnp.take_along_axis(dense[..., 1:, :], sel, -2)
+    e = piece_clearance(a, b, padded, height, width)
+    short = jnp.sum((b - a) ** 2, -1) <= (1.0 + 1e-6) ** 2
+    low = jnp.min(jnp.where(short, e, -neg[..., :n]), -1)
+    if p > n:
+        low = jnp.minimum(low, -neg[..., n])
+    return jnp.maximum(low, 0.0)
+
+
 def lipschitz_clearance(path, padded, height, width, *, samples: int = 4):
     """Cheap lower bound of each segment's clearance from point samples.
 

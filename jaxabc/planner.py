@@ -430,8 +430,9 @@ def _polished(scene: Scene, cfg: Config, p: Params, still: bool, x0, lo, hi):
 
 
 def certify_points(shape) -> int:
-    """Points added for certification: pieces stay <= 1 cell for paths up to 3 (H + W) long;
-    longer paths are reported infeasible (conservatively) rather than checked less densely."""
+    """Points added for certification: pieces stay <= 1 cell for paths up to 3 (H + W) long
+    (longer paths are certified by the looser Lipschitz bound alone,
+    :func:`jaxabc.clearance.certify_fast`)."""
     return 3 * (shape[0] + shape[1])
 
 
@@ -443,7 +444,7 @@ def _certified(clear, margin):
 def _clear_and_sailable(poly, scene: Scene, padded, extra: int, max_crab):
     """Whether the polygon ``(K + 2, 2)`` is certified clear and can be sailed."""
     h, w = scene.shape
-    clear = clearance.certify(poly, padded, h, w, extra)
+    clear = clearance.certify_fast(poly, padded, h, w, extra)
     sail = jnp.isfinite(currents.travel_time(poly, scene, max_crab=max_crab, extra=extra))
     return _certified(clear, scene.margin) & sail
 
@@ -525,7 +526,7 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     poly = jnp.where(same, polygon(still_x.reshape(k, 2), scene), poly)
     path = jnp.where(same, jnp.broadcast_to(scene.start, path.shape).astype(path.dtype), path)
     cost = jnp.where(same, colony.clean(objective.full(still_x[None])[0][0]), cost)
-    clear = clearance.certify(path, padded, h, w, extra)
+    clear = clearance.certify_fast(path, padded, h, w, extra)
     ttime = currents.travel_time(path, scene, max_crab=p.max_crab, extra=extra)
     ttime = jnp.where(same, 0.0, ttime)
     feasible = _certified(clear, scene.margin) & jnp.isfinite(ttime)
