@@ -32,6 +32,9 @@ def sections(quick: bool, peers_python: str | None):
          ["--batch", "32", "--repeats", "2"] if q else []),
         ("quality", "Path quality against exact references", "quality.py",
          ["--random", "20"] if q else []),
+        ("compare", "Side by side with revision 44fd291 (before the settings split and "
+         "ask/tell colony)", "compare.py",
+         ["--n", "6", "--batch", "16", "--repeats", "1"] if q else []),
         ("paper_tables", "The paper's Tables 1-2 and Figs. 16-17, abc vs iabc",
          "paper_tables.py",
          (["--seeds", "2", "--rollouts", "50"] if q else [])

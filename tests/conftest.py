@@ -2,11 +2,31 @@
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
 
 import jaxabc
+
+# One persistent compilation cache for the whole run: the pytest process, its workers and every
+# subprocess it starts (notebook kernels, examples, the CLI, the two distributed processes)
+# share the directory, so a program compiled by one process is loaded, not compiled, by the
+# next. Set JAX_COMPILATION_CACHE_DIR yourself to choose another place ("" switches it off).
+_ROOT = Path(__file__).resolve().parents[1]
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR",
+    os.path.join(tempfile.gettempdir(),
+                 "jaxabc-tests-" + hashlib.sha1(str(_ROOT).encode()).hexdigest()[:10]))
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+if os.environ["JAX_COMPILATION_CACHE_DIR"]:
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                      float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
 def tiny_grid() -> np.ndarray:

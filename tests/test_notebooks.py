@@ -1,7 +1,8 @@
 """The example notebooks run from top to bottom (nbclient), so that they cannot rot.
 
-The kernels share a persistent compilation cache, so a solve that one notebook compiled is
-not compiled again by the next (they use the same small config and 20x20 maps).
+The kernels share the run's persistent compilation cache (tests/conftest.py), so a solve that one
+notebook or test compiled is not compiled again by the next (they use the same small config and
+20x20 maps).
 """
 
 from __future__ import annotations
@@ -15,9 +16,8 @@ NOTEBOOKS = ("quickstart", "batch_sweeps", "gradient_refinement")
 
 
 @pytest.fixture(scope="module")
-def kernel_env(tmp_path_factory):
-    return {"PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg",
-            "JAX_COMPILATION_CACHE_DIR": str(tmp_path_factory.mktemp("jax_cache"))}
+def kernel_env():
+    return {"PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
