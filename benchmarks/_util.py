@@ -25,8 +25,9 @@ def timed(fn, *args, repeats: int = 5):
 
 def overrides(args) -> dict:
     """``Config`` fields given on the command line (``--sources``, ``--waypoints``,
-    ``--iterations``; None = the default)."""
-    names = {"sources": "num_sources", "waypoints": "waypoints", "iterations": "iterations"}
+    ``--iterations``, ``--polish`` where the script has it; None = the default)."""
+    names = {"sources": "num_sources", "waypoints": "waypoints", "iterations": "iterations",
+             "polish": "polish"}
     return {f: getattr(args, a) for a, f in names.items()
             if getattr(args, a, None) is not None}
 

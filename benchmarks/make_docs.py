@@ -29,7 +29,7 @@ def sections(quick: bool, peers_python: str | None):
         peers += ["--peers-python", peers_python]
     return [
         ("throughput", "Throughput and where the time goes", "throughput.py",
-         ["--batch", "32", "--repeats", "2"] if q else []),
+         ["--batch", "32", "--repeats", "2"] if q else ["--repeats", "3"]),
         ("quality", "Path quality against exact references", "quality.py",
          ["--random", "20"] if q else []),
         ("compare", "Side by side with revision 44fd291 (before the settings split and "

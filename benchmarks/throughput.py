@@ -43,7 +43,11 @@ def main():
     ap.add_argument("--sources", type=int, default=None, help="override Config.num_sources")
     ap.add_argument("--waypoints", type=int, default=None, help="override Config.waypoints")
     ap.add_argument("--iterations", type=int, default=None, help="override Config.iterations")
-    ap.add_argument("--large", type=int, default=1024, help="large batch (0: skip)")
+    ap.add_argument("--polish", type=int, default=None, help="override Config.polish")
+    ap.add_argument("--large", type=int, default=0,
+                    help="also time a batch of this many scenes (streamed in chunks)")
+    ap.add_argument("--previous", action=argparse.BooleanOptionalAction, default=True,
+                    help="also time the previous default numbers (iterations=200, polish=0)")
     ap.add_argument("--md", default=None, help="also write the table to this Markdown file")
     args = ap.parse_args()
     b = args.batch
@@ -118,9 +122,11 @@ def main():
     _, inc_loop, _ = _util.timed(colony_loop(incremental), scenes, keys, repeats=nrep)
     _, naive_loop, _ = _util.timed(colony_loop(naive), scenes, keys, repeats=nrep)
 
-    _, old_default, old_res = _util.timed(solve_fn(cfg.replace(iterations=200, polish=0)),
-                                          scenes, keys, repeats=max(1, args.repeats // 2))
-    stages = _fixed_stages(scenes, keys, cfg, args.repeats)
+    old_default = None
+    if args.previous:
+        _, old_default, _ = _util.timed(solve_fn(cfg.replace(iterations=200, polish=0)),
+                                        scenes, keys, repeats=max(1, args.repeats // 2))
+    stages = _fixed_stages(scenes, keys, cfg, max(1, args.repeats // 2))
     large = None
     if args.large:
         lscenes = jaxabc.scenes.random_batch(jax.random.key(2025), args.large, (20, 20),
@@ -155,9 +161,10 @@ def main():
          f"{naive_loop * 1e3:.0f}", f"{naive_loop / b * 1e3:.2f}", f"{b / naive_loop:.0f}",
          f"{naive_loop / inc_loop:.2f}x incremental"],
     ]
-    rows.append(["previous default numbers: iterations=200, polish=0 (same process)",
-                 f"{old_default * 1e3:.0f}", f"{old_default / b * 1e3:.2f}",
-                 f"{b / old_default:.0f}", f"{old_default / full * 100:.0f} %"])
+    if old_default is not None:
+        rows.append(["previous default numbers: iterations=200, polish=0 (same process)",
+                     f"{old_default * 1e3:.0f}", f"{old_default / b * 1e3:.2f}",
+                     f"{b / old_default:.0f}", f"{old_default / full * 100:.0f} %"])
     print(f"machine: {_util.machine()}")
     print(f"batch: {b} random 20x20 scenes, density 10-30 %; config: S={s}, K={cfg.waypoints},"
           f" T={t}, smooth={cfg.smooth}; feasible {feas * 100:.1f} %")
@@ -195,62 +202,66 @@ def main():
 
 
 def _fixed_stages(scenes, keys, cfg, repeats):
-    """``[(stage, median s)]`` of the fixed stages, each jitted and vmapped alone."""
-    p = cfg.params
-    k = cfg.waypoints
-    f = jax.jit(jax.vmap(lambda s: planner._route_and_anchors(s, p.penalty_buffer,
-                                                              cfg.window)))
+    """``[(stage, median s)]`` of the fixed stages, each jitted and vmapped alone, written
+    with the public building blocks the planner uses (same sizes and settings)."""
+    del keys
+    k, win = cfg.waypoints, cfg.window
+    buffer, crab = cfg.penalty_buffer, cfg.max_crab
+
+    def is_clear(s):
+        return lambda q: jaxabc.cost.sdf_lookup(q, s.sdf, s.shape[0]) >= s.margin + buffer
+
+    def route(s):
+        h, w = s.shape
+        r = jaxabc.gridsearch.grid_route(s.grid, s.start, s.goal, h * w)
+        return r[0], jaxabc.gridsearch.anchors_needed(r[0], is_clear(s), window=win,
+                                                      samples=4 * win)
+
     out = []
-    _, t, routes = _util.timed(f, scenes, repeats=repeats)
+    _, t, routes = _util.timed(jax.jit(jax.vmap(route)), scenes, repeats=repeats)
     out.append(("grid route and anchor count (sizing K)", t))
 
-    def seed(s, r, kk):
+    def seed(s, r):
+        return polygon(jaxabc.gridsearch.string_pull(r, is_clear(s), k, window=win,
+                                                     samples=4 * win), s)
+
+    _, t, polys = _util.timed(jax.jit(jax.vmap(seed)), scenes, routes[0], repeats=repeats)
+    out.append(("seeding: string pulling of the grid route", t))
+
+    def cert(s, q):
         h, w = s.shape
-        lo = jnp.tile(jnp.stack([s.margin, s.margin]), k)
-        hi = jnp.tile(jnp.stack([w - s.margin, h - s.margin]), k)
-        return planner._initial_sources(kk, s, cfg, p, lo, hi, r)[2]
+        extra = planner.certify_points(s.shape)
+        return (clearance.certify_fast(q, clearance.pad_blocked(s.grid), h, w, extra),
+                currents.travel_time(q, s, max_crab=crab, extra=extra))
 
-    _, t, seeds = _util.timed(jax.jit(jax.vmap(seed)), scenes, routes[0], keys,
-                              repeats=repeats)
-    out.append(("seeding: string pulling and initial sources", t))
-
-    def cert_poly(s, x):
-        h, w = s.shape
-        pad = clearance.pad_blocked(s.grid)
-        q = polygon(x.reshape(k, 2), s)
-        return planner._clear_and_sailable(q, s, pad, planner.certify_points(s.shape),
-                                           p.max_crab)
-
-    _, t, _ = _util.timed(jax.jit(jax.vmap(cert_poly)), scenes, seeds, repeats=repeats)
+    _, t, _ = _util.timed(jax.jit(jax.vmap(cert)), scenes, polys, repeats=repeats)
     out.append(("certify one candidate polygon (clearance and sailability)", t))
 
-    def smoothed(s, x):
+    def smoothed(s, q):
         h, w = s.shape
-        pad = clearance.pad_blocked(s.grid)
-        return smooth.safe_smooth(polygon(x.reshape(k, 2), s), pad, h, w, s.margin,
-                                  cfg.smooth, spread=p.smooth_spread, rounds=cfg.smooth_rounds,
-                                  order=cfg.bspline_order, samples=cfg.smooth_samples)[0]
+        return smooth.safe_smooth(q, clearance.pad_blocked(s.grid), h, w, s.margin,
+                                  cfg.smooth, spread=cfg.smooth_spread,
+                                  rounds=cfg.smooth_rounds, order=cfg.bspline_order,
+                                  samples=cfg.smooth_samples)[0]
 
-    _, t, paths = _util.timed(jax.jit(jax.vmap(smoothed)), scenes, seeds, repeats=repeats)
+    _, t, paths = _util.timed(jax.jit(jax.vmap(smoothed)), scenes, polys, repeats=repeats)
     out.append((f"collision-safe smoothing ({cfg.smooth}, {cfg.smooth_rounds} rounds)", t))
-
-    def cert_path(s, q):
-        h, w = s.shape
-        pad = clearance.pad_blocked(s.grid)
-        extra = planner.certify_points(s.shape)
-        return (clearance.certify(q, pad, h, w, extra),
-                currents.travel_time(q, s, max_crab=p.max_crab, extra=extra))
-
-    _, t, _ = _util.timed(jax.jit(jax.vmap(cert_path)), scenes, paths, repeats=repeats)
+    _, t, _ = _util.timed(jax.jit(jax.vmap(cert)), scenes, paths, repeats=repeats)
     out.append(("certify the smoothed path (clearance and travel time)", t))
     if cfg.polish:
-        def polished(s, x):
-            h, w = s.shape
-            lo = jnp.tile(jnp.stack([s.margin, s.margin]), k)
-            hi = jnp.tile(jnp.stack([w - s.margin, h - s.margin]), k)
-            return planner._polished(s, cfg, p, False, x, lo, hi)
+        cp = cfg.replace(penalty_samples=cfg.polish_samples).cost_params
 
-        _, t, _ = _util.timed(jax.jit(jax.vmap(polished)), scenes, seeds, repeats=repeats)
+        def polished(s, q):
+            h, w = s.shape
+            m = s.margin
+            lo = jnp.tile(jnp.stack([m, m]), k)
+            hi = jnp.tile(jnp.stack([w - m, h - m]), k)
+            ob = jaxabc.cost.path_objective(s, cp, waypoints=k)
+            return jaxabc.polish.polish(lambda x: ob.full(x[None])[0][0],
+                                        q[1:-1].reshape(-1), lo, hi, steps=cfg.polish,
+                                        learning_rate=cfg.polish_rate)[0]
+
+        _, t, _ = _util.timed(jax.jit(jax.vmap(polished)), scenes, polys, repeats=repeats)
         out.append(("polish", t))
     return out
 

@@ -93,5 +93,7 @@ TINY = ["--sources", "2", "--waypoints", "1", "--iterations", "1"]
 
 
 def test_throughput_runs_at_tiny_sizes(monkeypatch, capsys):
-    out = _run(monkeypatch, capsys, "throughput.py", ["--batch", "1", "--repeats", "1", *TINY])
+    out = _run(monkeypatch, capsys, "throughput.py", ["--batch", "1", "--repeats", "1", *TINY,
+                                                      "--polish", "0", "--large", "0",
+                                                      "--no-previous"])
     assert "naive: full path re-evaluation per move" in out and "x incremental" in out
