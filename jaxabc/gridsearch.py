@@ -125,8 +125,18 @@ def distance_field(grid, goal_rc):
     return d
 
 
+# Route steps walked per chunk: the walk stops at the goal, a chunk at a time, so a batch costs
+# about its longest route in steps, not H*W (a batched while_loop copies its carry each round,
+# so the route buffer is written once per chunk, not once per step).
+_WALK_CHUNK = 32
+
+
 def grid_route(grid, start, goal, max_steps: int):
     """Cells of a shortest 8-connected route from the start's cell to the goal's cell.
+
+    The route descends the :func:`distance_field` from the start, one move per step, and
+    stops at the goal (a route has at most ``distance / 1`` steps), so the walk costs about
+    the longest route of a batch in steps, not ``max_steps``.
 
     Args:
       grid: ``(H, W)`` bool.
@@ -138,29 +148,23 @@ def grid_route(grid, start, goal, max_steps: int):
       ``(points (max_steps + 1, 2), length, reachable)``: the route as world points (cell
       centres, the first replaced by ``start`` and every point at the goal cell by ``goal``),
       its grid length, and whether the goal is reachable at all.
+
+    Examples:
+      >>> import numpy as np, jax.numpy as jnp
+      >>> g = np.zeros((3, 3), bool); g[1, :2] = True
+      >>> pts, length, ok = grid_route(g, jnp.array([0.5, 2.5]), jnp.array([0.5, 0.5]), 7)
+      >>> pts[:, 0].tolist()  # round the wall (no corner cutting), then padded with the goal
+      [0.5, 1.5, 2.5, 2.5, 2.5, 1.5, 0.5, 0.5]
+      >>> float(length), bool(ok)
+      (6.0, True)
     """
     h, w = grid.shape
     goal_rc = _cell_of(goal, h, w)
     d = distance_field(grid, goal_rc)
-    ok = _move_ok(~grid)
-    steps = jnp.array([math.hypot(dr, dc) for dr, dc in _MOVES], jnp.float32)
-    moves = jnp.array(_MOVES, jnp.int32)
-    dp = jnp.pad(d, 1, constant_values=jnp.inf)
     start_rc = jnp.stack(_cell_of(start, h, w))
+    cells = _walk(d, _move_ok(~jnp.asarray(grid, bool)), start_rc, jnp.stack(goal_rc),
+                  max_steps)
     reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
-
-    def body(rc, _):
-        r, c = rc[0], rc[1]
-        nb = dp[1 + r + moves[:, 0], 1 + c + moves[:, 1]]
-        val = jnp.where(ok[:, r, c], nb + steps, jnp.inf)
-        m = jnp.argmin(val)
-        at_goal = (r == goal_rc[0]) & (c == goal_rc[1])
-        move = jnp.isfinite(val[m]) & ~at_goal
-        nxt = jnp.where(move, rc + moves[m], rc)
-        return nxt, nxt
-
-    _, cells = jax.lax.scan(body, start_rc, None, length=max_steps)
-    cells = jnp.concatenate([start_rc[None], cells], 0)
     centres = jnp.stack([cells[:, 1] + 0.5, h - cells[:, 0] - 0.5], -1).astype(jnp.float32)
     at_goal = (cells[:, 0] == goal_rc[0]) & (cells[:, 1] == goal_rc[1])
     pts = jnp.where(at_goal[:, None], goal[None], centres)
@@ -168,7 +172,122 @@ def grid_route(grid, start, goal, max_steps: int):
     return pts, d[start_rc[0], start_rc[1]], reachable
 
 
-def anchors_needed(route, is_clear, *, window: int = 16, samples: int = 64):
+def _descend(d, ok):
+    """One step of steepest descent on the field ``d``: ``step(rc) -> (next rc, moved)``."""
+    steps = jnp.array([math.hypot(dr, dc) for dr, dc in _MOVES], jnp.float32)
+    moves = jnp.array(_MOVES, jnp.int32)
+    dp = jnp.pad(d, 1, constant_values=jnp.inf)
+
+    def step(rc, goal_rc):
+        r, c = rc[0], rc[1]
+        nb = dp[1 + r + moves[:, 0], 1 + c + moves[:, 1]]
+        val = jnp.where(ok[:, r, c], nb + steps, jnp.inf)
+        m = jnp.argmin(val)
+        at_goal = (r == goal_rc[0]) & (c == goal_rc[1])
+        move = jnp.isfinite(val[m]) & ~at_goal
+        return jnp.where(move, rc + moves[m], rc), move
+
+    return step
+
+
+def _walk(d, ok, start_rc, goal_rc, max_steps: int):
+    """``(max_steps + 1, 2)`` int32 cells of the descent from ``start_rc``, padded with the
+    last cell (the goal; the start when the goal is unreachable), in chunks of
+    :data:`_WALK_CHUNK` steps that stop once the walk has stopped."""
+    step = _descend(d, ok)
+    n = max_steps + 1
+    chunk = max(1, min(_WALK_CHUNK, max_steps))
+    total = -(-max_steps // chunk) * chunk + 1
+    reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
+    fill = jnp.where(reachable, goal_rc, start_rc).astype(jnp.int32)
+    cells0 = jnp.broadcast_to(fill, (total, 2)).at[0].set(start_rc.astype(jnp.int32))
+
+    def run_chunk(carry):
+        i, rc, cells, _ = carry
+
+        def one(c, _):
+            rc, moving = c
+            nxt, move = step(rc, goal_rc)
+            return (nxt, move), nxt
+
+        (rc, moving), out = jax.lax.scan(one, (rc, jnp.asarray(True)), None, length=chunk)
+        cells = jax.lax.dynamic_update_slice(cells, out, (1 + i * chunk, 0))
+        return i + 1, rc, cells, moving
+
+    def more(carry):
+        i, _, _, moving = carry
+        return moving & (i * chunk < max_steps)
+
+    init = (jnp.asarray(0), start_rc.astype(jnp.int32), cells0, jnp.asarray(max_steps > 0))
+    _, _, cells, _ = jax.lax.while_loop(more, run_chunk, init)
+    return cells[:n]
+
+
+def _chords_clear(route, is_clear, a, offs, t, chord_ok):
+    """Which chords from route point ``a`` to the points ``a + offs`` pass the tests."""
+    n = route.shape[0]
+    j = jnp.minimum(a + offs, n - 1)
+    p, q = route[a], route[j]
+    pts = p[None, None] + t[None, :, None] * (q - p[None])[:, None]
+    ok = jnp.all(is_clear(pts), -1)
+    if chord_ok is not None:
+        ok = ok & chord_ok(a, j)
+    return j, ok | (offs == 1)
+
+
+def anchor_indices(route, is_clear, *, window: int = 16, samples: int = 64,
+                   max_anchors: int = 128, stop: int | None = None, chord_ok=None):
+    """Route indices of the greedy line-of-sight anchors of :func:`string_pull`.
+
+    From the current anchor (the start first), the next is the furthest route point within
+    ``window`` steps whose chord passes ``is_clear`` at ``samples`` points (and
+    ``chord_ok``, if given); the walk stops at the goal (or after ``stop`` anchors).
+
+    Args:
+      route: ``(L, 2)`` route points from start to goal (padded with the goal).
+      is_clear: ``is_clear(points (..., 2)) -> (...) bool``.
+      max_anchors: length of the returned index array (static).
+      stop: most anchors to look for (static; default: until the goal).
+      chord_ok: optional ``chord_ok(a () int, j (window,) int) -> (window,) bool``, a
+        further test of the chords from route point ``a`` to route points ``j``.
+
+    Returns:
+      ``(indices (max_anchors,) int32, steps () int32)``: the route index of each anchor in
+      turn, the last one the goal's (index ``L - 1`` after the goal is reached, and for
+      anchors beyond ``max_anchors`` none), and how many anchors were found, the goal
+      included (``0`` when the start is at the goal).
+
+    Examples:
+      >>> import jax.numpy as jnp
+      >>> route = jnp.array([[0.5, 0.5], [1.5, 0.5], [1.5, 1.5], [1.5, 1.5]])
+      >>> idx, steps = anchor_indices(route, lambda p: (p[..., 1] < 0.6) | (p[..., 0] > 1.4),
+      ...                             max_anchors=4)
+      >>> idx.tolist(), int(steps)
+      ([1, 3, 3, 3], 2)
+    """
+    n = route.shape[0]
+    goal = route[-1]
+    t = (jnp.arange(samples, dtype=route.dtype) + 0.5) / samples
+    offs = jnp.arange(1, window + 1)
+    stop = n if stop is None else stop
+    idx0 = jnp.full((max(max_anchors, 1),), n - 1, jnp.int32)
+
+    def cond(c):
+        a, count, _ = c
+        return ~jnp.all(route[a] == goal) & (count < stop)
+
+    def body(c):
+        a, count, idx = c
+        j, ok = _chords_clear(route, is_clear, a, offs, t, chord_ok)
+        nxt = jnp.minimum(jnp.max(jnp.where(ok, j, a + 1)), n - 1)
+        idx = idx.at[count].set(nxt.astype(jnp.int32), mode="drop")
+        return nxt, count + 1, idx
+
+    _, steps, idx = jax.lax.while_loop(cond, body, (jnp.asarray(0), jnp.asarray(0), idx0))
+    return idx[:max_anchors], steps.astype(jnp.int32)
+
+
+def anchors_needed(route, is_clear, *, window: int = 16, samples: int = 64, chord_ok=None):
     """Interior waypoints that :func:`string_pull` needs to reach the goal with every chord
     checked (the same greedy line-of-sight step, window and test).
 
@@ -176,6 +295,7 @@ def anchors_needed(route, is_clear, *, window: int = 16, samples: int = 64):
       route: ``(L, 2)`` route points from start to goal (padded with the goal), as
         :func:`grid_route` returns them.
       is_clear: ``is_clear(points (..., 2)) -> (...) bool``.
+      chord_ok: optional further test of the chords, as in :func:`anchor_indices`.
 
     Returns:
       ``()`` int32: the anchor count (0 when the goal is in sight of the start).
@@ -186,29 +306,13 @@ def anchors_needed(route, is_clear, *, window: int = 16, samples: int = 64):
       >>> int(anchors_needed(route, lambda p: (p[..., 1] < 0.6) | (p[..., 0] > 1.4)))
       1
     """
-    n = route.shape[0]
-    goal = route[-1]
-    t = (jnp.arange(samples, dtype=route.dtype) + 0.5) / samples
-    offs = jnp.arange(1, window + 1)
-
-    def cond(c):
-        a, _ = c
-        return ~jnp.all(route[a] == goal)
-
-    def body(c):
-        a, count = c
-        j = jnp.minimum(a + offs, n - 1)
-        p, q = route[a], route[j]
-        pts = p[None, None] + t[None, :, None] * (q - p[None])[:, None]
-        ok = jnp.all(is_clear(pts), -1) | (offs == 1)
-        nxt = jnp.minimum(jnp.max(jnp.where(ok, j, a + 1)), n - 1)
-        return nxt, count + 1
-
-    _, steps = jax.lax.while_loop(cond, body, (jnp.asarray(0), jnp.asarray(0)))
+    _, steps = anchor_indices(route, is_clear, window=window, samples=samples, max_anchors=1,
+                              chord_ok=chord_ok)
     return jnp.maximum(steps - 1, 0).astype(jnp.int32)  # the last step lands on the goal
 
 
-def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: int = 64):
+def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: int = 64,
+                chord_ok=None, anchors=None):
     """Shortcuts a grid route into ``num_points`` interior waypoints (greedy line of sight).
 
     From the current anchor, the next anchor is the furthest route point within ``window``
@@ -221,26 +325,26 @@ def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: 
       route: ``(L, 2)`` route points from start to goal (padded with the goal).
       is_clear: ``is_clear(points (..., 2)) -> (...) bool``.
       num_points: ``K``.
+      chord_ok: optional further test of the chords, as in :func:`anchor_indices`.
+      anchors: optional ``(A,)`` anchor indices with ``A >= K`` that
+        :func:`anchor_indices` computed for this route and test (then nothing is checked
+        again; ``is_clear`` is unused).
 
     Returns:
       ``(K, 2)`` waypoints.
     """
-    n = route.shape[0]
+    if anchors is None or anchors.shape[0] < num_points:
+        anchors, _ = anchor_indices(route, is_clear, window=window, samples=samples,
+                                    max_anchors=num_points, stop=num_points,
+                                    chord_ok=chord_ok)
+    return pull_anchors(route, anchors[:num_points], num_points)
+
+
+def pull_anchors(route, anchors, num_points: int):
+    """The ``(K, 2)`` waypoints of :func:`string_pull` from its anchor indices ``(K,)``: the
+    anchors, then the longest edges split at their midpoints until ``K`` are in use."""
     goal = route[-1]
-    t = (jnp.arange(samples, dtype=route.dtype) + 0.5) / samples
-    offs = jnp.arange(1, window + 1)
-
-    def advance(a, _):
-        j = jnp.minimum(a + offs, n - 1)
-        p, q = route[a], route[j]
-        pts = p[None, None] + t[None, :, None] * (q - p[None])[:, None]
-        ok = jnp.all(is_clear(pts), -1) | (offs == 1)
-        nxt = jnp.max(jnp.where(ok, j, a + 1))
-        nxt = jnp.minimum(nxt, n - 1)
-        return nxt, nxt
-
-    _, idx = jax.lax.scan(advance, jnp.asarray(0), None, length=num_points)
-    pts = route[idx]  # (K, 2); once the goal is reached the rest repeat it
+    pts = route[anchors]  # (K, 2); once the goal is reached the rest repeat it
     done = jnp.all(pts == goal[None], -1)
     count = jnp.argmax(done) if num_points else 0
     count = jnp.where(jnp.any(done), count, num_points)  # interior anchors in use

@@ -34,6 +34,9 @@ WAYPOINT_SIZES = (8, 12, 16, 24, 32, 48, 64, 96, 128)
 # checked at 4 points per window step.
 SEED_WINDOW = 16
 AUTO_SEED_WINDOW = 64
+# Anchor indices that waypoints="auto" sizing keeps per scene, so that the solve reuses its
+# line-of-sight walk instead of repeating it (a larger K walks again).
+SEED_ANCHORS = 512
 
 
 _COST = CostParams()
@@ -380,7 +383,8 @@ def _seed_is_clear(scene: Scene, buffer):
     return is_clear
 
 
-def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, route=None):
+def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, route=None,
+                     anchors=None):
     h, w = scene.shape
     s, k = cfg.num_sources, cfg.waypoints
     if cfg.init == "uniform":
@@ -394,7 +398,8 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
         route, glen, ok = route
         is_clear = _seed_is_clear(scene, p.penalty_buffer)
         win = cfg.window
-        pulled = gridsearch.string_pull(route, is_clear, k, window=win, samples=4 * win)
+        pulled = gridsearch.string_pull(route, is_clear, k, window=win, samples=4 * win,
+                                        anchors=anchors)
         base = jnp.where(ok, pulled, line)
         glen = jnp.where(ok, glen, jnp.inf)
     else:
@@ -425,14 +430,14 @@ def _certified(clear, margin):
 
 
 def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
-           route=None) -> Result:
+           route=None, anchors=None) -> Result:
     h, w = scene.shape
     k = cfg.waypoints
     lo = jnp.tile(jnp.stack([scene.margin, scene.margin]), k)
     hi = jnp.tile(jnp.stack([w - scene.margin, h - scene.margin]), k)
     objective = _path_objective(scene, cfg, p, still)
     k_init, k_run = jax.random.split(key)
-    x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi, route)
+    x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi, route, anchors)
     sampler = None
     if cfg.improved:
         # iabc scouts search around the best source instead of the whole box.
@@ -516,19 +521,23 @@ def waypoints_for(anchors: int) -> int:
 
 
 def _route_and_anchors(scene: Scene, buffer, window: int):
-    """The seed's grid route and the anchors its string pulling needs (jitted below)."""
+    """The seed's grid route, the anchors its string pulling needs and their route indices
+    (:data:`SEED_ANCHORS` of them; jitted below)."""
     h, w = scene.shape
     route = gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
-    need = gridsearch.anchors_needed(route[0], _seed_is_clear(scene, buffer), window=window,
-                                     samples=4 * window)
-    return route, jnp.where(route[2], need, 0)
+    idx, steps = gridsearch.anchor_indices(route[0], _seed_is_clear(scene, buffer),
+                                           window=window, samples=4 * window,
+                                           max_anchors=SEED_ANCHORS)
+    need = jnp.maximum(steps - 1, 0)  # the last anchor is the goal
+    return (route, idx), jnp.where(route[2], need, 0)
 
 
 _route_and_anchors_jit = jax.jit(_route_and_anchors, static_argnums=2)
 
 
 def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
-    """``(config with integer K, seed routes or None)`` for a concrete scene or batch.
+    """``(config with integer K, (seed routes, anchor indices) or None)`` for a concrete
+    scene or batch.
 
     The anchors are counted with the config's own ``penalty_buffer`` (params passed to solve
     may be traced); the routes do not depend on it."""
@@ -583,6 +592,19 @@ def size_config(scenes: Scene, config: Config | None = None) -> Config:
     _check_scene(scenes)
     config = _check_config(config)
     return _size(scenes, config)[0]
+
+
+def _seed_args(seed, params, config: Config):
+    """``(route, anchors)`` for the solve from :func:`_size`'s seed: the anchors were found
+    with the config's ``penalty_buffer``, so they are reused only when the solve's is the
+    same (concrete) number; otherwise the solve pulls the route again."""
+    if seed is None:
+        return None, None
+    route, anchors = seed
+    buf = params.penalty_buffer
+    if batching.is_traced(buf) or float(buf) != float(config.penalty_buffer):
+        anchors = None
+    return route, anchors
 
 
 def _still_water(scene: Scene) -> bool:
@@ -689,10 +711,12 @@ def solve(scene: Scene, *, key=None, config: Config | None = None,
         raise ValueError(f"scene: expected one scene with a (H, W) grid, got grid shape "
                          f"{scene.grid.shape}; use jax.vmap or solve_batch for batches")
     config = _check_config(config)
-    config, route = _size(scene, config)
+    config, seed = _size(scene, config)
     params = _check_params(params, config)
     key = jax.random.key(0) if key is None else _check_key(key)
-    return _solve_jit(scene, key, params, config.structure, _still_water(scene), route)
+    route, anchors = _seed_args(seed, params, config)
+    return _solve_jit(scene, key, params, config.structure, _still_water(scene), route,
+                      anchors)
 
 
 def _solve_batch(scenes, keys, params, config, still=False):
@@ -700,10 +724,14 @@ def _solve_batch(scenes, keys, params, config, still=False):
 
 
 def _solve_batch_routed(batch, keys, params, config, still=False):
-    """``_solve_batch`` with the seed routes that ``waypoints="auto"`` sizing computed."""
-    scenes, routes = batch
-    return jax.vmap(lambda s, r, k: _solve(s, k, params, config, still, r))(scenes, routes,
-                                                                            keys)
+    """``_solve_batch`` with the seed routes that ``waypoints="auto"`` sizing computed (and
+    their anchors, or ``None``)."""
+    scenes, routes, anchors = batch
+    if anchors is None:
+        return jax.vmap(lambda s, r, k: _solve(s, k, params, config, still, r))(
+            scenes, routes, keys)
+    return jax.vmap(lambda s, r, a, k: _solve(s, k, params, config, still, r, a))(
+        scenes, routes, anchors, keys)
 
 
 def _route_batch(scenes, keys, buffer, window):
@@ -765,11 +793,13 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
         keys = jax.random.split(jax.random.key(0), b)
     else:
         keys = _check_key(keys, "keys", batch=b)
-    config, routes = _size(scenes, config, keys, chunk, devices)
+    config, seed = _size(scenes, config, keys, chunk, devices)
     params = _check_params(params, config)
     static = (config.structure, _still_water(scenes))
+    routes, anchors = _seed_args(seed, params, config)
     if routes is None:
         return batching.map_batch(_solve_batch, scenes, keys, shared=(params,), static=static,
                                   chunk=chunk, devices=devices, progress=progress)
-    return batching.map_batch(_solve_batch_routed, (scenes, routes), keys, shared=(params,),
-                              static=static, chunk=chunk, devices=devices, progress=progress)
+    return batching.map_batch(_solve_batch_routed, (scenes, routes, anchors), keys,
+                              shared=(params,), static=static, chunk=chunk, devices=devices,
+                              progress=progress)

@@ -594,6 +594,56 @@ def test_distance_field_exact_on_a_maze_and_random_maps():
     assert ref.octile_distances(g, (0, 0))[-1, -1] > 3 * g.shape[0]
 
 
+def test_route_walk_stops_pads_and_truncates():
+    """The walk stops at the goal and pads with it; a short ``max_steps`` truncates the same
+    route; an unreachable goal leaves the route at the start (checked against a Dijkstra)."""
+    g = _serpentine(20)
+    route = jax.jit(jaxabc.gridsearch.grid_route, static_argnums=3)
+    start = jnp.asarray(ref.cell_centre(g.shape, 0, 0), jnp.float32)
+    goal = jnp.asarray(ref.cell_centre(g.shape, 19, 19), jnp.float32)
+    want = ref.octile_dijkstra(g, (0, 0), (19, 19))
+    full, length, ok = (np.asarray(x) for x in route(g, start, goal, 400))
+    steps = np.linalg.norm(np.diff(full.astype(float), axis=0), axis=1)
+    moves = int(np.count_nonzero(steps))
+    assert bool(ok) and moves > 60 and steps.sum() == pytest.approx(want, rel=1e-5)
+    assert np.all(steps[:moves] > 0) and np.all(full[moves:] == np.asarray(goal))
+    short = np.asarray(route(g, start, goal, 37)[0])  # not a multiple of the walk's chunk
+    np.testing.assert_array_equal(short, full[:38])
+    walled = g.copy()
+    walled[17, :] = True  # cuts the goal off
+    pts, length, ok = (np.asarray(x) for x in route(walled, start, goal, 400))
+    assert not ok and math.isinf(float(length)) and np.all(pts == np.asarray(start))
+
+
+def test_seed_anchors_are_clear_and_reused_exactly():
+    """Consecutive seed anchors see each other (exact clearance of every chord, computed
+    independently), their count is what sizing asks for, and pulling from the stored anchors
+    gives the same waypoints as pulling the route again."""
+    g = _serpentine(20)
+    scene = jaxabc.Scene.from_grid(g, start=(0.5, 19.5), goal=(19.5, 0.5), margin=0.1)
+    route = jax.jit(jaxabc.gridsearch.grid_route, static_argnums=3)(
+        scene.grid, scene.start, scene.goal, 400)[0]
+    clear = jaxabc.planner._seed_is_clear(scene, 0.05)
+    gs = jaxabc.gridsearch
+
+    @jax.jit
+    def pulls(route):
+        idx, steps = gs.anchor_indices(route, clear, window=16, samples=64, max_anchors=32)
+        need = gs.anchors_needed(route, clear, window=16, samples=64)
+        again = gs.string_pull(route, clear, 24, window=16, samples=64)
+        reused = gs.string_pull(route, clear, 24, window=16, samples=64, anchors=idx)
+        return idx, steps, need, again, reused
+
+    idx, steps, need, again, reused = (np.asarray(x) for x in pulls(route))
+    assert int(steps) == int(need) + 1 and 5 <= int(need) < 24
+    poly = np.concatenate([np.asarray(scene.start)[None], np.asarray(route)[idx[:steps]]])
+    np.testing.assert_array_equal(poly[-1], np.asarray(scene.goal))
+    assert np.all(np.diff(idx[:steps]) > 0) and np.all(idx[steps:] == route.shape[0] - 1)
+    for a, b in zip(poly[:-1], poly[1:]):
+        assert ref.polyline_clearance(g, np.stack([a, b]).astype(float)) >= 0.1
+    np.testing.assert_array_equal(again, reused)
+
+
 # --------------------------------------------------------------------------------------------
 # Config(waypoints="auto")
 # --------------------------------------------------------------------------------------------
