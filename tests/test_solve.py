@@ -639,7 +639,7 @@ def test_seed_anchors_are_clear_and_reused_exactly():
     poly = np.concatenate([np.asarray(scene.start)[None], np.asarray(route)[idx[:steps]]])
     np.testing.assert_array_equal(poly[-1], np.asarray(scene.goal))
     assert np.all(np.diff(idx[:steps]) > 0) and np.all(idx[steps:] == route.shape[0] - 1)
-    for a, b in zip(poly[:-1], poly[1:]):
+    for a, b in zip(poly[:-1], poly[1:], strict=True):
         assert ref.polyline_clearance(g, np.stack([a, b]).astype(float)) >= 0.1
     np.testing.assert_array_equal(again, reused)
 
