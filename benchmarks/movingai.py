@@ -134,6 +134,53 @@ def run_map(name, grid, scen, cfg, margin, seed, repeats):
                 k=int(res.waypoints.shape[1]) - 2, rss=rss)
 
 
+def profile(name, grid, scen, cfg, margin, seed, repeats):
+    """Times the stages of ``solve_batch`` on one batch, each jitted and vmapped on its own,
+    after compilation (``block_until_ready``): rows ``[stage, ms / scene, share]``."""
+    from jaxabc import planner
+
+    scenes = jaxabc.stack_scenes([jaxabc.Scene.from_grid(grid, s.start, s.goal, margin=margin)
+                                  for s in scen])
+    n = len(scen)
+    keys = jax.random.split(jax.random.key(seed), n)
+    h, w = grid.shape
+    sized = jaxabc.size_config(scenes, cfg)
+    win = sized.window
+    buffer = jnp.asarray(cfg.penalty_buffer, jnp.float32)
+
+    def field(s):
+        return gridsearch.distance_field(s.grid, gridsearch._cell_of(s.goal, h, w))
+
+    def route(s):
+        return gridsearch.grid_route(s.grid, s.start, s.goal, h * w)
+
+    def anchors(s, r):
+        return gridsearch.anchor_indices(r, planner._seed_is_clear(s, buffer), window=win,
+                                         samples=4 * win, max_anchors=planner.SEED_ANCHORS)
+
+    routes = jax.jit(jax.vmap(route))(scenes)[0]
+    stages = [
+        ("distance field (Gauss-Seidel sweeps)", jax.jit(jax.vmap(field)), (scenes,)),
+        ("grid route (field + walk to the goal)", jax.jit(jax.vmap(route)), (scenes,)),
+        ("line-of-sight anchors (greedy, window "
+         f"{win}, {4 * win} samples per chord)", jax.jit(jax.vmap(anchors)), (scenes, routes)),
+        ("sizing: route + anchors (size_config)",
+         lambda s: jaxabc.size_config(s, cfg), (scenes,)),
+        (f"solve_batch, all stages (K = {sized.waypoints})",
+         lambda s, k: jaxabc.solve_batch(s, k, cfg), (scenes, keys)),
+    ]
+    times = [1000 * _util.timed(f, *a, repeats=repeats)[1] / n for _, f, a in stages]
+    total = times[-1]
+    rows = [[label, f"{t:.1f}", f"{100 * t / total:.0f} %"]
+            for (label, _, _), t in zip(stages, times, strict=True)]
+    rows.append(["rest of the solve (colony, certification, smoothing)",
+                 f"{total - times[3]:.1f}", f"{100 * (total - times[3]) / total:.0f} %"])
+    return f"{name}, batch of {n}", rows
+
+
+PROFILE_HEADER = ["stage", "ms / scene", "share of solve_batch"]
+
+
 def summary_row(out):
     recs = out["recs"]
     n = out["n"]
@@ -206,6 +253,10 @@ def main(argv=None):
                     help="timed runs after the compiling one (median reported)")
     ap.add_argument("--no-diagnose", action="store_true",
                     help="skip the seed-route diagnosis of failed scenarios")
+    ap.add_argument("--profile", default="berlin",
+                    help="map whose --n-profile longest scenarios get a stage profile "
+                         "('' = none)")
+    ap.add_argument("--n-profile", type=int, default=16)
     ap.add_argument("--md", default=None, help="also write the tables to this Markdown file")
     args = ap.parse_args(argv)
 
@@ -249,6 +300,16 @@ def main(argv=None):
         text += "\nScenarios without a clear path:\n\n" + _util.table(FAILURE_HEADER, fails) + "\n"
     else:
         text += "\nEvery path is flagged feasible and independently clear of the margin.\n"
+    if args.profile:
+        map_file, scen_file = MAPS[args.profile]
+        grid = jio.read_map(args.data / map_file)
+        scen = longest(jio.read_scen(args.data / scen_file), args.n_profile, args.skip)
+        title, rows = profile(f"{args.profile} ({grid.shape[0]}x{grid.shape[1]})", grid, scen,
+                              cfg, args.margin, args.seed, max(args.repeats, 1))
+        text += (f"\nWhere the time goes: {title} (each stage jitted and vmapped on its own, "
+                 f"timed after compilation, median of {max(args.repeats, 1)}; the sizing "
+                 "stage is what solve_batch runs before the solve):\n\n"
+                 + _util.table(PROFILE_HEADER, rows) + "\n")
     print(text)
     if args.md:
         Path(args.md).write_text(text)

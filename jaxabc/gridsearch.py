@@ -367,3 +367,56 @@ def pull_anchors(route, anchors, num_points: int):
 
     (poly, _), _ = jax.lax.scan(split, (poly, count), None, length=num_points)
     return poly[1:-1]
+
+
+def tighten(poly, is_clear, *, rounds: int = 3, steps: int = 4, samples: int = 128):
+    """Pulls a clear polygon taut: each interior point slides towards its neighbours' chord.
+
+    Greedy line of sight leaves the anchors at route cell centres, half a cell or more off the
+    obstacle corners that a shortest path bends round. In each round every interior point in
+    turn (start to goal, each move seen by the next) moves the largest of ``1, 1/2, ...,
+    1/2**(steps - 1)`` of the way to the closest point of the chord between its neighbours
+    for which both of its chords pass ``is_clear`` at ``samples`` points; it stays where none
+    does. A point on that chord already does not move, so the spare points of
+    :func:`string_pull` stay on their edges.
+
+    Args:
+      poly: ``(K + 2, 2)`` polygon from start to goal.
+      is_clear: ``is_clear(points (..., 2)) -> (...) bool``.
+      rounds, steps, samples: passes over the points, step sizes tried, points per chord.
+
+    Returns:
+      ``(K + 2, 2)`` the tightened polygon (start and goal unchanged).
+
+    Examples:
+      >>> import jax.numpy as jnp
+      >>> poly = jnp.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]])
+      >>> tighten(poly, lambda p: p[..., 1] > -1.0).tolist()  # nothing in the way
+      [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]
+      >>> tighten(poly, lambda p: jnp.abs(p[..., 0] - 1.0) > 0.1 * (1 - p[..., 1])).tolist()
+      [[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]]
+    """
+    k = poly.shape[0] - 2
+    if k <= 0 or rounds <= 0:
+        return poly
+    t = (jnp.arange(samples, dtype=poly.dtype) + 0.5) / samples
+    alphas = 0.5 ** jnp.arange(steps, dtype=poly.dtype)
+
+    def clear(p, q):  # chords p -> q, (A, 2) each
+        pts = p[:, None] + t[None, :, None] * (q - p)[:, None]
+        return jnp.all(is_clear(pts), -1)
+
+    def visit(poly, i):
+        a, v, b = poly[i - 1], poly[i], poly[i + 1]
+        ab = b - a
+        s = jnp.clip(jnp.dot(v - a, ab) / jnp.maximum(jnp.dot(ab, ab), 1e-12), 0.0, 1.0)
+        cand = v + alphas[:, None] * (a + s * ab - v)  # (steps, 2), largest move first
+        ok = clear(jnp.broadcast_to(a, cand.shape), cand) & clear(
+            cand, jnp.broadcast_to(b, cand.shape))
+        new = jnp.where(jnp.any(ok), cand[jnp.argmax(ok)], v)
+        return poly.at[i].set(new), None
+
+    idx = jnp.arange(1, k + 1)
+    for _ in range(rounds):
+        poly, _ = jax.lax.scan(visit, poly, idx)
+    return poly

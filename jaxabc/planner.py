@@ -37,6 +37,9 @@ AUTO_SEED_WINDOW = 64
 # Anchor indices that waypoints="auto" sizing keeps per scene, so that the solve reuses its
 # line-of-sight walk instead of repeating it (a larger K walks again).
 SEED_ANCHORS = 512
+# Rounds of gridsearch.tighten on the pulled seed: its anchors slide off the route's cell
+# centres towards the obstacle corners, so the colony starts near the taut path.
+SEED_TIGHTEN_ROUNDS = 3
 
 
 _COST = CostParams()
@@ -400,6 +403,8 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
         win = cfg.window
         pulled = gridsearch.string_pull(route, is_clear, k, window=win, samples=4 * win,
                                         anchors=anchors)
+        poly = jnp.concatenate([scene.start[None], pulled, scene.goal[None]], 0)
+        pulled = gridsearch.tighten(poly, is_clear, rounds=SEED_TIGHTEN_ROUNDS)[1:-1]
         base = jnp.where(ok, pulled, line)
         glen = jnp.where(ok, glen, jnp.inf)
     else:

@@ -618,7 +618,8 @@ def test_route_walk_stops_pads_and_truncates():
 def test_seed_anchors_are_clear_and_reused_exactly():
     """Consecutive seed anchors see each other (exact clearance of every chord, computed
     independently), their count is what sizing asks for, and pulling from the stored anchors
-    gives the same waypoints as pulling the route again."""
+    gives the same waypoints as pulling the route again; tightening the pulled seed keeps
+    every chord clear and shortens it."""
     g = _serpentine(20)
     scene = jaxabc.Scene.from_grid(g, start=(0.5, 19.5), goal=(19.5, 0.5), margin=0.1)
     route = jax.jit(jaxabc.gridsearch.grid_route, static_argnums=3)(
@@ -632,9 +633,10 @@ def test_seed_anchors_are_clear_and_reused_exactly():
         need = gs.anchors_needed(route, clear, window=16, samples=64)
         again = gs.string_pull(route, clear, 24, window=16, samples=64)
         reused = gs.string_pull(route, clear, 24, window=16, samples=64, anchors=idx)
-        return idx, steps, need, again, reused
+        poly = jnp.concatenate([scene.start[None], reused, scene.goal[None]])
+        return idx, steps, need, again, reused, poly, gs.tighten(poly, clear)
 
-    idx, steps, need, again, reused = (np.asarray(x) for x in pulls(route))
+    idx, steps, need, again, reused, seed, taut = (np.asarray(x) for x in pulls(route))
     assert int(steps) == int(need) + 1 and 5 <= int(need) < 24
     poly = np.concatenate([np.asarray(scene.start)[None], np.asarray(route)[idx[:steps]]])
     np.testing.assert_array_equal(poly[-1], np.asarray(scene.goal))
@@ -642,6 +644,15 @@ def test_seed_anchors_are_clear_and_reused_exactly():
     for a, b in zip(poly[:-1], poly[1:], strict=True):
         assert ref.polyline_clearance(g, np.stack([a, b]).astype(float)) >= 0.1
     np.testing.assert_array_equal(again, reused)
+    np.testing.assert_array_equal(taut[[0, -1]], seed[[0, -1]])
+    for a, b in zip(taut[:-1], taut[1:], strict=True):
+        assert ref.polyline_clearance(g, np.stack([a, b]).astype(float)) >= 0.1
+
+    def length(p):
+        return np.linalg.norm(np.diff(p.astype(float), axis=0), axis=1).sum()
+
+    assert length(taut) < length(seed) - 0.5
+    assert length(taut) >= ref.any_angle_shortest(g, scene.start, scene.goal) - 1e-4
 
 
 # --------------------------------------------------------------------------------------------
