@@ -40,6 +40,10 @@ SEED_ANCHORS = 512
 # Rounds of gridsearch.tighten on the pulled seed: its anchors slide off the route's cell
 # centres towards the obstacle corners, so the colony starts near the taut path.
 SEED_TIGHTEN_ROUNDS = 3
+# waypoints_for: routes needing more anchors than this get half as many again as headroom
+# (a quarter below). Tuned on the 8 longest room-64-64-8 and maze-128-128-10 scenarios:
+# with a quarter, room's K = 32 gave 1.034x the any-angle optimum, with half, K = 48, 1.025x.
+HEADROOM_HALF_FROM = 12
 
 
 _COST = CostParams()
@@ -510,14 +514,18 @@ _solve_jit = jax.jit(_solve, static_argnums=(3, 4))
 
 def waypoints_for(anchors: int) -> int:
     """``K`` for a seed route that needs ``anchors`` line-of-sight anchors: the anchors plus
-    headroom for the colony (a quarter more, at least 2), rounded up to
-    :data:`WAYPOINT_SIZES` (beyond the largest, to a multiple of it).
+    headroom for the colony, rounded up to :data:`WAYPOINT_SIZES` (beyond the largest, to a
+    multiple of it). The headroom is a quarter more (at least 2) up to
+    :data:`HEADROOM_HALF_FROM` anchors and half as many again beyond: long winding routes
+    (room and maze maps) come out shorter with the extra freedom, while short routes keep
+    their small ``K``.
 
     Examples:
-      >>> [waypoints_for(a) for a in (0, 5, 6, 13, 24, 30, 100, 200)]
-      [8, 8, 8, 24, 32, 48, 128, 256]
+      >>> [waypoints_for(a) for a in (0, 5, 6, 12, 13, 16, 24, 30, 100, 200)]
+      [8, 8, 8, 16, 24, 24, 48, 48, 256, 384]
     """
-    need = int(anchors) + max(2, -(-int(anchors) // 4))
+    a = int(anchors)
+    need = a + (max(2, -(-a // 4)) if a <= HEADROOM_HALF_FROM else -(-a // 2))
     for size in WAYPOINT_SIZES:
         if need <= size:
             return size
