@@ -141,6 +141,9 @@ class Config:
         cannot depend on traced scenes: size the config first with :func:`size_config`.
       seed_window: route steps that one seed chord may span (string pulling of the grid
         route); ``None``: 16 for an integer ``waypoints``, 64 for ``"auto"``.
+      seed_tighten: rounds of :func:`jaxabc.gridsearch.tighten` on the string-pulled seed
+        (its anchors slide towards the obstacle corners); ``None``: 0 for an integer
+        ``waypoints`` (the seed as before), :data:`SEED_TIGHTEN_ROUNDS` for ``"auto"``.
       iterations: ABC cycles.
       limit: trials before a source is abandoned to a scout; ``None`` = ``S * 2K / 2``.
       smooth: ``"bspline"`` (collision-safe uniform B-spline, the paper's Advanced_sprcv),
@@ -203,6 +206,7 @@ class Config:
     polish_rate: float = _P.polish_rate
     polish_samples: int = 64
     seed_window: int | None = None
+    seed_tighten: int | None = None
 
     def __post_init__(self):
         def setf(name, v):  # frozen: normalise numpy scalars to Python numbers (hash, repr)
@@ -223,6 +227,8 @@ class Config:
                              f"{self.waypoints!r}")
         if self.seed_window is not None:
             pos_int("seed_window", 1, 4096)
+        if self.seed_tighten is not None:
+            pos_int("seed_tighten", 0, 64)
         for name, lo, hi in _INT_FIELDS:
             if name == "waypoints" and self.waypoints == "auto":
                 continue
@@ -325,6 +331,13 @@ class Config:
             return self.seed_window
         return AUTO_SEED_WINDOW if self.auto else SEED_WINDOW
 
+    @property
+    def tighten_rounds(self) -> int:
+        """Rounds of seed tightening (``seed_tighten`` resolved)."""
+        if self.seed_tighten is not None:
+            return self.seed_tighten
+        return SEED_TIGHTEN_ROUNDS if self.auto else 0
+
     def replace(self, **kwargs) -> Config:
         return dataclasses.replace(self, **kwargs)
 
@@ -408,7 +421,7 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
         pulled = gridsearch.string_pull(route, is_clear, k, window=win, samples=4 * win,
                                         anchors=anchors)
         poly = jnp.concatenate([scene.start[None], pulled, scene.goal[None]], 0)
-        pulled = gridsearch.tighten(poly, is_clear, rounds=SEED_TIGHTEN_ROUNDS)[1:-1]
+        pulled = gridsearch.tighten(poly, is_clear, rounds=cfg.tighten_rounds)[1:-1]
         base = jnp.where(ok, pulled, line)
         glen = jnp.where(ok, glen, jnp.inf)
     else:
@@ -558,7 +571,8 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
         return config, None
     if config.init != "grid":
         # No grid route to measure: the straight line needs no anchors.
-        return config.replace(waypoints=WAYPOINT_SIZES[0], seed_window=config.window), None
+        return config.replace(waypoints=WAYPOINT_SIZES[0], seed_window=config.window,
+                              seed_tighten=config.tighten_rounds), None
     if batching.is_traced(scenes):
         raise ValueError(
             "config: waypoints='auto' sizes K from the scene before compiling, which is not "
@@ -575,7 +589,8 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
     else:
         route, need = _route_and_anchors_jit(scenes, buffer, config.window)
     k = waypoints_for(int(jnp.max(need)))
-    return config.replace(waypoints=k, seed_window=config.window), route
+    return config.replace(waypoints=k, seed_window=config.window,
+                          seed_tighten=config.tighten_rounds), route
 
 
 def size_config(scenes: Scene, config: Config | None = None) -> Config:
@@ -590,7 +605,8 @@ def size_config(scenes: Scene, config: Config | None = None) -> Config:
       config: a :class:`Config`; default ``Config()``.
 
     Returns:
-      A :class:`Config` with integer ``waypoints`` (and the seed window it was sized with).
+      A :class:`Config` with integer ``waypoints`` (and the seed window and tightening it was
+      sized with).
 
     Examples:
       >>> import jax, jaxabc

@@ -333,6 +333,7 @@ def test_vmapped_penalty_weight_sweep(tiny_scene):
         ("waypoints", 0),
         ("waypoints", "many"),
         ("seed_window", 0),
+        ("seed_tighten", -1),
         ("iterations", 0),
         ("limit", -1),
         ("smooth", "foo"),
