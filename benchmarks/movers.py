@@ -13,7 +13,12 @@
   (``jaxabc.scenes.TUNING_SEEDS`` / ``HELD_OUT_SEEDS``), each planned with ``jaxabc.solve`` and
   executed ``--rollouts`` times with ``simulate_batch``: the worst scene, the 5th percentile
   and the mean success. ``reached`` and ``collided`` are checked against an independent
-  distance-to-goal and separation computation on the returned trajectories.
+  distance-to-goal and separation computation on the returned trajectories. Every rollout
+  that did not succeed is judged by ``jaxabc.hindsight.can_get_through`` on the movers'
+  trajectories regenerated from its key (``jaxabc.hindsight.mover_tracks``, checked against
+  the rollout's): could any vehicle on that path, knowing the future, have reached the goal
+  (with ``spare`` 0, and with the rules' buffer to spare)? Success is then also reported over
+  the winnable rollouts only, and the collisions of the unwinnable ones.
 
 ``--tiny`` runs a minute-sized version (a check that the script works, not for quoting).
 """
@@ -125,12 +130,21 @@ def speed(args, emit):
 
 
 def suite(args, emit):
-    seeds = (jaxabc.scenes.HELD_OUT_SEEDS if args.suite == "held-out"
-             else jaxabc.scenes.TUNING_SEEDS)[: args.scenes]
+    from jaxabc import hindsight
+
+    pool = (jaxabc.scenes.HELD_OUT_SEEDS if args.suite == "held-out"
+            else jaxabc.scenes.TUNING_SEEDS)
+    seeds = pool[args.first: args.first + args.scenes]
     keys = jax.random.split(jax.random.key(77), args.rollouts)
+    params = avoidance.AvoidParams()
+    spares = (0.0, params.buffer)
     rows, succ, coll = [], [], []
-    agree_r, agree_c = [], []
+    agree_r, agree_c, agree_m = [], [], []
+    win_succ = {sp: [] for sp in spares}  # per scene: success over its winnable rollouts
+    n_unwin = {sp: 0 for sp in spares}
+    unwin_coll = {sp: 0 for sp in spares}
     t_all = time.perf_counter()
+    t_judge = 0.0
     for seed in seeds:
         scene = jaxabc.scenes.random_movers(jax.random.key(seed), args.shape)
         plan = jaxabc.solve(scene, key=jax.random.key(0))
@@ -140,37 +154,83 @@ def suite(args, emit):
         agree_c.append(ok_c)
         reached = np.asarray(runs.reached)
         collided = np.asarray(runs.collided)
-        s = float(np.mean(reached & ~collided))
+        good = reached & ~collided
+        s = float(np.mean(good))
         succ.append(s)
         coll.append(float(np.mean(collided)))
+        t0 = time.perf_counter()
+        steps = runs.usv.shape[1]
+        tracks = np.asarray(hindsight.mover_tracks(scene, keys, steps=steps))
+        n_ran = np.where(np.isfinite(np.asarray(runs.arrival_time)),
+                         np.round(np.asarray(runs.arrival_time) / 0.1), steps)
+        ran = np.arange(steps)[None] < n_ran[:, None]
+        agree_m.append(bool(np.array_equal(tracks[ran], np.asarray(runs.movers)[ran])))
+        bad = np.nonzero(~good)[0]
+        wins = {}
+        for sp in spares:
+            win = np.ones(len(good), bool)
+            if bad.size:
+                first = np.asarray(hindsight.can_get_through(scene, plan.path, tracks[bad],
+                                                             spare=sp, params=params))
+                win[bad] = first >= 0
+            wins[sp] = win
+            if win.any():
+                win_succ[sp].append(float(np.mean(good[win])))
+            n_unwin[sp] += int(np.sum(~win))
+            unwin_coll[sp] += int(np.sum(collided & ~win))
+        t_judge += time.perf_counter() - t0
         rows.append((seed, scene.movers.count, int(np.sum(np.asarray(scene.movers.walk)
                                                           & np.asarray(scene.movers.mask))),
                      bool(plan.feasible), s, float(np.mean(collided)),
-                     float(np.mean(~reached & ~collided))))
+                     float(np.mean(~reached & ~collided)),
+                     *[float(np.mean(wins[sp])) for sp in spares],
+                     *[float(np.mean(good[wins[sp]])) if wins[sp].any() else float("nan")
+                       for sp in spares]))
     wall = time.perf_counter() - t_all
     succ = np.array(succ)
     emit(f"### Success on generated scenes: {args.suite} seeds, {len(seeds)} scenes x "
          f"{args.rollouts} rollouts\n")
-    emit(table(["scenes", "worst scene", "5th percentile", "mean", "scenes >= 99.5 %",
-                "collisions (mean / worst)", "reached agrees", "collided agrees"],
-               [[len(seeds), f"{100 * succ.min():.1f} %", f"{100 * np.percentile(succ, 5):.1f} %",
-                 f"{100 * succ.mean():.2f} %", f"{int(np.sum(succ >= 0.995))}",
-                 f"{100 * np.mean(coll):.2f} % / {100 * np.max(coll):.1f} %",
-                 f"{100 * np.min(agree_r):.0f} %", f"{100 * np.min(agree_c):.0f} %"]]))
+
+    def stats(x):
+        x = np.asarray(x)
+        return [f"{100 * x.min():.1f} %", f"{100 * np.percentile(x, 5):.1f} %",
+                f"{100 * x.mean():.2f} %", f"{int(np.sum(x >= 0.995))} / {len(x)}"]
+
+    head = ["rollouts counted", "worst scene", "5th percentile", "mean", "scenes >= 99.5 %",
+            "collisions there (mean / worst scene)"]
+    body = [["all"] + stats(succ) + [f"{100 * np.mean(coll):.2f} % / {100 * np.max(coll):.1f} %"]]
+    for sp in spares:
+        body.append([f"winnable (spare {sp:g})"] + stats(win_succ[sp])
+                     + [f"{unwin_coll[sp]} of {n_unwin[sp]} unwinnable collided"])
+    emit(table(head, body))
+    emit("")
+    emit(table(["reached agrees with NumPy", "collided agrees with NumPy",
+                "regenerated movers agree"],
+               [[f"{100 * np.min(agree_r):.0f} %", f"{100 * np.min(agree_c):.0f} %",
+                 f"{int(np.sum(agree_m))} / {len(agree_m)} scenes"]]))
     emit("")
     worst = sorted(rows, key=lambda r: r[4])[:8]
     emit(table(["seed", "movers", "random walkers", "plan feasible", "success", "collided",
-                "not reached, no collision"],
+                "not reached, no collision", "winnable (spare 0 / 0.1)",
+                "success on winnable (spare 0 / 0.1)"],
                [[r[0], r[1], r[2], r[3], f"{100 * r[4]:.1f} %", f"{100 * r[5]:.1f} %",
-                 f"{100 * r[6]:.1f} %"] for r in worst]))
+                 f"{100 * r[6]:.1f} %", f"{100 * r[7]:.1f} % / {100 * r[8]:.1f} %",
+                 f"{100 * r[9]:.1f} % / {100 * r[10]:.1f} %"] for r in worst]))
     emit("")
     which = ("HELD_OUT_SEEDS, never used for tuning" if args.suite == "held-out"
-             else "TUNING_SEEDS")
+             else "TUNING_SEEDS, used for tuning the avoidance")
     emit(f"The {len(worst)} worst scenes above. success = reached the goal and never closer "
-         "than a mover's radius. Scenes: jaxabc.scenes.random_movers(jax.random.key(seed), "
-         f"{tuple(args.shape)}); seeds: {which}, the first {len(seeds)} ({seeds[0]}.."
-         f"{seeds[-1]}). Plans: jaxabc.solve, default Config. Wall time of the suite: "
-         f"{wall:.0f} s (shared machine).")
+         "than a mover's radius. Winnable: jaxabc.hindsight.can_get_through finds a motion "
+         "along the planned path (forward up to fast_factor, backwards up to -back_factor "
+         "times the nominal speed, sideways at aside_speed inside the corridor; knowing the "
+         "movers' future, no acceleration limit) that reaches the goal within the rollout's "
+         "steps, at every step at least spare beyond every mover's radius; only the "
+         "rollouts that did not succeed are searched (a success is winnable). 'worst scene' "
+         "etc. of a winnable row are over the scenes with a winnable rollout. Scenes: "
+         f"jaxabc.scenes.random_movers(jax.random.key(seed), {tuple(args.shape)}); seeds: "
+         f"{which}, {len(seeds)} of them ({seeds[0]}..{seeds[-1]}). Plans: jaxabc.solve, "
+         f"default Config. Wall time of the suite: {wall:.0f} s, of which the hindsight "
+         f"search {t_judge:.0f} s (shared machine).")
     emit("")
 
 
@@ -181,6 +241,7 @@ def main():
     ap.add_argument("--baseline", default="44fd291", help="git revision for 'before'")
     ap.add_argument("--suite", choices=("held-out", "tuning"), default="held-out")
     ap.add_argument("--scenes", type=int, default=50)
+    ap.add_argument("--first", type=int, default=0, help="index of the first seed in the set")
     ap.add_argument("--rollouts", type=int, default=200)
     ap.add_argument("--only", choices=("speed", "suite"), default=None)
     ap.add_argument("--tiny", action="store_true", help="minute-sized run (not for quoting)")

@@ -34,7 +34,8 @@ Once no rule asks for it, the vehicle returns to its track and its nominal speed
 the best of a few escape manoeuvres (stop or back off, on the track or stepping aside; or run
 ahead fast), at the acceleration and lateral-speed limits, inside the corridor around the path
 that keeps the static margin. Constant-velocity movers are extrapolated; a random walker may turn
-at any moment, so it may be anywhere within ``speed * t`` of where it is now (``worst_case``).
+at any moment, so it may be anywhere within ``speed * t`` of where it is now (``worst_case``;
+along the four compass directions, so within ``|dx| + |dy| <= speed * t``, ``compass``).
 If the worst predicted separation after the rule falls below ``buffer``, the candidate action
 (every speed - fast, nominal, slow, stop, back - on the track or stepping aside to either side)
 that keeps ``buffer`` and makes the most progress acts instead, or, if none does, the one with
@@ -86,7 +87,15 @@ class AvoidParams(NamedTuple):
     buffer: float = 0.1  # predicted worst-case separation beyond a mover's radius that is safe
     samples: int = 13  # time samples of the prediction over the horizon
     worst_case: bool = True  # a random walker may be anywhere it can reach (else 5 headings)
-    back_factor: float = -0.5  # speed factor when backing off along the path
+    back_factor: float = -1.0  # speed factor when backing off along the path (tuned on
+    #                            TUNING_SEEDS: -0.5 let random walkers catch the vehicle)
+    bounce: bool = False  # with worst_case: constant-velocity movers are predicted reversing
+    #                       at obstacles as they do (default: straight on; on the tuning
+    #                       scenes the exact prediction made the vehicle wait longer)
+    bounce_step: float = 0.1  # time step of that prediction (the simulation's dt: exact)
+    compass: bool = True  # with worst_case: a walker moves along the four compass directions,
+    #                       so where it can be is a square turned 45 degrees (|dx| + |dy| <=
+    #                       speed * t), not the disc of radius speed * t (False)
 
 
 class Rollout(NamedTuple):
@@ -280,7 +289,8 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
     fb = _fallbacks(params)
     n_a, n_f, n_tau = ks.shape[0], fb.shape[0], params.samples
     dt = params.horizon / (n_tau - 1)
-    tau = dt * jnp.arange(n_tau)
+    tau_np = dt * np.arange(n_tau)
+    tau = jnp.asarray(tau_np, jnp.float32)
     rate = params.accel / jnp.maximum(v0, 1e-6)  # of the speed factor, per unit time
     # Speed factor and lateral offset per time sample, action and fallback: rate-limited
     # towards the action's values until ``commit``, then towards the fallback's.
@@ -329,9 +339,22 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
         mx, my, rad, ok = rep(m[:, 0]), rep(m[:, 1]), rep(radius), rep(live)
     col = (slice(None), None)  # (M*H,) -> (M*H, 1)
     t3 = tau[:, None, None]
-    dx = qx[:, None] - (mx[col] + t3 * hx[col])
-    dy = qy[:, None] - (my[col] + t3 * hy[col])
-    sep = jnp.sqrt(dx * dx + dy * dy) - rad[col] - t3 * grow[col]  # (n_tau, M*H, A*F)
+    if (params.worst_case and params.bounce and isinstance(track, Corridor)
+            and track.padded is not None):
+        # Constant-velocity movers reverse at obstacles (jaxabc.movers.advance): their
+        # predicted centres follow that motion, stepped at bounce_step and interpolated.
+        bx, by = _bounce_centres(m, vm, radius, track.padded, tau_np, params.bounce_step)
+        cxt = jnp.where(walk[None], m[None, :, 0], bx)[:, :, None]  # (n_tau, M, 1)
+        cyt = jnp.where(walk[None], m[None, :, 1], by)[:, :, None]
+    else:
+        cxt = mx[col] + t3 * hx[col]
+        cyt = my[col] + t3 * hy[col]
+    dx = qx[:, None] - cxt
+    dy = qy[:, None] - cyt
+    if params.worst_case and params.compass:
+        sep = _diamond_distance(dx, dy, t3 * grow[col]) - rad[col]  # (n_tau, M*H, A*F)
+    else:
+        sep = jnp.sqrt(dx * dx + dy * dy) - rad[col] - t3 * grow[col]  # (n_tau, M*H, A*F)
     # Lower bound between samples: (s_i + s_{i+1} - |dq| - |dm|) / 2.
     ddx, ddy = jnp.diff(qx, axis=0), jnp.diff(qy, axis=0)
     dq = jnp.sqrt(ddx * ddx + ddy * ddy)[:, None]
@@ -342,6 +365,49 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
     worst = jnp.min(sep, 0).reshape(n_a, n_f)
     return jnp.max(worst, 1)
 
+
+
+def _bounce_centres(m, vm, radius, padded, tau, step):
+    """Where movers at constant velocity are at times ``tau`` (``(n,)``, from 0) if they
+    reverse as :func:`jaxabc.movers.advance` makes them (when the next position, ``step``
+    later, would come within their radius of a blocked cell or the border).
+
+    Returns:
+      ``(x, y)``, each ``(n, M)``.
+    """
+    h, w = (int(s) - 2 * clearance.PAD for s in padded.shape)
+    n = int(np.ceil(float(tau[-1]) / step - 1e-6)) if isinstance(tau, np.ndarray) else None
+    if n is None:
+        raise TypeError("tau: expected a NumPy array (static sample times)")
+
+    def move(c, _):
+        p, v = c
+        nxt = p + v * step
+        blocked = clearance.point_clearance(nxt, padded, h, w) < radius
+        v = jnp.where(blocked[:, None], -v, v)
+        p = jnp.where(blocked[:, None], p, nxt)
+        return (p, v), p
+
+    _, ps = jax.lax.scan(move, (m, vm), None, length=n)
+    ps = jnp.concatenate([m[None], ps], 0)  # (n + 1, M, 2) at times 0, step, ...
+    x = tau / step
+    i0 = np.minimum(np.floor(x + 1e-6).astype(np.int64), n)
+    i1 = np.minimum(i0 + 1, n)
+    f = jnp.asarray(np.clip(x - i0, 0.0, 1.0), m.dtype)[:, None, None]
+    q = ps[i0] + f * (ps[i1] - ps[i0])
+    return q[..., 0], q[..., 1]
+
+
+def _diamond_distance(dx, dy, reach):
+    """Distance from the points ``(dx, dy)`` (relative to a centre) to the square
+    ``|x| + |y| <= reach`` (where a walker moving in the four compass directions at a speed
+    ``v`` can be after a time ``reach / v``); the Euclidean distance when ``reach = 0``."""
+    a, b = jnp.abs(dx), jnp.abs(dy)
+    lo, hi = jnp.minimum(a, b), jnp.maximum(a, b)
+    # Past the corner on the long axis: distance to the corner; else to the edge.
+    corner = jnp.sqrt(jnp.maximum(hi - reach, 0.0) ** 2 + lo * lo)
+    edge = jnp.maximum(a + b - reach, 0.0) * (1.0 / math.sqrt(2.0))
+    return jnp.where(hi - lo >= reach, corner, edge)
 
 
 def predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, live, walk,
@@ -482,6 +548,7 @@ class Corridor(NamedTuple):
     room_l: jax.Array  # (n_s,) how far the vehicle may step to the left, every offset in
     #                    between keeping the static margin (multiples of aside_offset / 9)
     room_r: jax.Array  # (n_s,) same to the right
+    padded: jax.Array | None = None  # clearance.pad_blocked(grid): where the movers bounce
 
     @property
     def total(self):
@@ -577,7 +644,7 @@ def corridor(scene, path, params: AvoidParams) -> Corridor:
     clear_run = jnp.cumprod(clearance.point_clearance(pts, padded, h, w) >= scene.margin, -1)
     room_tab = jnp.sum(clear_run, -1) * (levels[0])  # (n_s, 2): room left, room right
     return Corridor(path, cum, g_base[:, 0], g_base[:, 1], g_n[:, 0], g_n[:, 1],
-                    room_tab[:, 0], room_tab[:, 1])
+                    room_tab[:, 0], room_tab[:, 1], padded)
 
 
 class Env(NamedTuple):

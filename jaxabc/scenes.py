@@ -231,7 +231,8 @@ def paper_movers(i: int, *, key=None, radius: float = 0.3, step: float = 0.3,
 
 
 # Seeds of jaxabc.scenes.random_movers: tune on the first set only, measure on the second.
-TUNING_SEEDS = tuple(range(0, 20))
+# The avoidance rules' defaults (jaxabc.avoidance.AvoidParams) were tuned on seeds 0-199.
+TUNING_SEEDS = tuple(range(0, 200))
 HELD_OUT_SEEDS = tuple(range(10_000, 10_100))
 
 

@@ -327,9 +327,26 @@ def test_monte_carlo_clearance_and_free_water(monte_carlo):
 # --------------------------------------------------------------------------------------------
 
 
+def _segment_distance(p, a, b):
+    ab = b - a
+    u = np.clip(np.sum((p - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-300), 0, 1)
+    return np.linalg.norm(p - (a + u[..., None] * ab), axis=-1)
+
+
+def _square_distance(d, reach):
+    """Distance from offsets ``d (..., 2)`` to the square with corners ``(+-reach, 0)``,
+    ``(0, +-reach)``: 0 inside, else the nearest of its four edges."""
+    r = reach[..., None]
+    z = np.zeros_like(r)
+    corners = [np.concatenate(c, -1) for c in ((r, z), (z, r), (-r, z), (z, -r))]
+    edges = [_segment_distance(d, corners[i], corners[(i + 1) % 4]) for i in range(4)]
+    inside = np.abs(d[..., 0]) + np.abs(d[..., 1]) <= reach
+    return np.where(inside, 0.0, np.min(edges, 0))
+
+
 def _brute_separation(params, sigma, offset, k_now, s_nom, v0, m, vm, radius, walk, speed):
     """Per action: max over escapes of min over a dense time grid of the worst-case separation
-    (a random walker as a disc growing at its speed), on the straight track ``y = offset``."""
+    (a random walker anywhere it can reach at its speed), on the straight track ``y = offset``."""
     _, ks, sides = (np.asarray(a, np.float64) for a in avoidance._actions(params))
     fb = np.asarray(avoidance._fallbacks(params))
     t = np.linspace(0.0, params.horizon, 4001)
@@ -355,8 +372,11 @@ def _brute_separation(params, sigma, offset, k_now, s_nom, v0, m, vm, radius, wa
             q = np.stack([x, o], -1)
             mp = np.where(walk[:, None, None], m[:, None], m[:, None] + t[None, :, None]
                           * vm[:, None])
-            sep = (np.linalg.norm(q[None] - mp, axis=-1) - radius[:, None]
-                   - np.where(walk, speed, 0.0)[:, None] * t[None])
+            reach = np.where(walk, speed, 0.0)[:, None] * t[None]  # (M, T)
+            if params.compass:  # a walker is within the square |dx| + |dy| <= reach
+                sep = _square_distance(q[None] - mp, reach) - radius[:, None]
+            else:
+                sep = np.linalg.norm(q[None] - mp, axis=-1) - radius[:, None] - reach
             best[a] = max(best[a], sep.min())
     return best
 

@@ -1,0 +1,205 @@
+"""Could the vehicle have got through? A hindsight check of rollouts among moving obstacles.
+
+The movers do not react to the vehicle, so once a rollout's mover trajectories are known
+(:func:`mover_tracks` regenerates them for every step from the rollout's key, independently of
+the vehicle), whether *any* vehicle motion along the planned path could have reached the goal
+without coming closer than a mover's radius is a search in time over the positions the vehicle
+may take (:func:`can_get_through`): arc lengths along the path and lateral offsets inside the
+corridor that keeps the static margin (the water :func:`jaxabc.simulate` lets the vehicle use),
+moving each step at most ``fast_factor`` times the nominal speed forward, ``-back_factor``
+times it backwards and ``aside_speed`` sideways, with no acceleration limit and knowing every
+mover's future. It is a judge of the avoidance rules, not a policy: a rollout it calls
+unwinnable could not have been won by any vehicle on that path, so the rules' success is
+measured on the winnable ones, and an unwinnable one must end "not reached, no collision".
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxabc import avoidance as _av
+from jaxabc import clearance
+from jaxabc import movers as _mov
+
+
+@functools.partial(jax.jit, static_argnames=("steps", "dt"))
+def _tracks(scene, keys, *, steps, dt):
+    padded = clearance.pad_blocked(scene.grid)
+    h, w = scene.grid.shape[-2:]
+    mv = scene.movers
+
+    def one(key):
+        split = jax.random.split(key, steps)
+
+        def adv(c, k):
+            pos, vel = _mov.advance(c[0], c[1], mv, k, dt, padded, h, w)
+            return (pos, vel), pos
+
+        first = adv((mv.pos, mv.vel), split[0])[0]
+        _, rest = jax.lax.scan(adv, first, split[1:])
+        return jnp.concatenate([first[0][None], rest], 0)
+
+    return jax.vmap(one)(keys)
+
+
+def mover_tracks(scene, keys, *, steps: int, dt: float = 0.1):
+    """Every step's mover positions of the rollouts with ``keys``, had nothing stopped them.
+
+    Row ``i`` is where the movers are during step ``i`` (``Rollout.movers[i]`` of
+    :func:`jaxabc.simulate` and :func:`jaxabc.simulate_batch` with the same key, up to the
+    vehicle's arrival, after which those freeze).
+
+    Args:
+      scene: an unbatched :class:`jaxabc.Scene`.
+      keys: ``(N,)`` PRNG keys, as given to :func:`jaxabc.simulate_batch`.
+      steps: number of steps.
+      dt: time step.
+
+    Returns:
+      ``(N, steps, M, 2)`` positions.
+
+    Examples:
+      >>> import jax, numpy as np, jaxabc
+      >>> mv = jaxabc.Movers.constant_velocity([[3.0, 2.0]], [[0.5, 0.0]])
+      >>> sc = jaxabc.Scene.from_grid(np.zeros((4, 8), bool), (0.5, 0.5), (7.5, 0.5), movers=mv)
+      >>> tr = jaxabc.hindsight.mover_tracks(sc, jax.random.split(jax.random.key(0), 2), steps=4)
+      >>> tr.shape, [round(float(x), 2) for x in tr[0, :, 0, 0]]
+      ((2, 4, 1, 2), [3.05, 3.1, 3.15, 3.2])
+    """
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"steps: expected an integer >= 1, got {steps!r}")
+    if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: must be a finite number > 0, got {dt!r}")
+    keys = jnp.asarray(keys)
+    if not jnp.issubdtype(keys.dtype, jax.dtypes.prng_key) or keys.ndim != 1:
+        raise ValueError(f"keys: expected a 1-d array of PRNG keys, got dtype {keys.dtype} "
+                         f"and shape {keys.shape}")
+    return _tracks(scene, keys, steps=int(steps), dt=float(dt))
+
+
+def _shift(a, k, axis):
+    """``a`` shifted by ``k`` along ``axis`` (``out[i] = a[i - k]``), False where it enters."""
+    if k == 0:
+        return a
+    n = a.shape[axis]
+    pad = [(0, 0)] * a.ndim
+    if k > 0:
+        pad[axis] = (k, 0)
+        return jnp.pad(jax.lax.slice_in_dim(a, 0, n - k, axis=axis), pad)
+    pad[axis] = (0, -k)
+    return jnp.pad(jax.lax.slice_in_dim(a, -k, n, axis=axis), pad)
+
+
+@functools.partial(jax.jit, static_argnames=("fwd", "back", "levels", "step_off", "chunk"))
+def _reach(gx, gy, nx, ny, room_l, room_r, tracks, radius, live, spare, *, fwd, back, levels,
+           step_off, chunk):
+    n_s = gx.shape[0]
+    off = step_off * jnp.arange(-levels, levels + 1)  # (L,)
+    allowed = ((off[None] <= room_l[:, None] + 1e-6) & (-off[None] <= room_r[:, None] + 1e-6))
+    px = gx[:, None] + off[None] * nx[:, None]  # (n_s, L)
+    py = gy[:, None] + off[None] * ny[:, None]
+    steps = tracks.shape[0]
+    n_chunks = -(-steps // chunk)
+    pad = n_chunks * chunk - steps
+    tr = jnp.concatenate([tracks, jnp.repeat(tracks[-1:], pad, 0)], 0)
+    start = jnp.zeros((n_s, 2 * levels + 1), bool).at[0, levels].set(True)
+    reach2 = jnp.maximum(radius + spare, 0.0) ** 2  # clear: distance >= radius + spare
+
+    def tick(carry, m):
+        reach, first, i = carry
+        grow = reach
+        for k in range(1, fwd + 1):
+            grow = grow | _shift(reach, k, 0)
+        for k in range(1, back + 1):
+            grow = grow | _shift(reach, -k, 0)
+        grow = grow | _shift(grow, 1, 1) | _shift(grow, -1, 1)
+        d2 = (px[..., None] - m[:, 0]) ** 2 + (py[..., None] - m[:, 1]) ** 2
+        free = jnp.all((d2 >= reach2) | ~live, -1)
+        reach = grow & allowed & free
+        first = jnp.where((first < 0) & reach[-1, levels], i, first)
+        return (reach, first, i + 1), None
+
+    def more(c):
+        (reach, first, i), j = c
+        return (j < n_chunks) & (first < 0) & jnp.any(reach)
+
+    def body(c):
+        carry, j = c
+        part = jax.lax.dynamic_slice_in_dim(tr, j * chunk, chunk, 0)
+        carry, _ = jax.lax.scan(tick, carry, part)
+        return carry, j + 1
+
+    (reach, first, i), _ = jax.lax.while_loop(
+        more, body, ((start, jnp.asarray(-1, jnp.int32), jnp.asarray(0, jnp.int32)),
+                     jnp.asarray(0, jnp.int32)))
+    first = jnp.where(first < steps, first, -1)
+    return first
+
+
+def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
+                    params: _av.AvoidParams | None = None, chunk: int = 100):
+    """Whether some vehicle motion along ``path`` reaches the goal among the given movers.
+
+    A search in time (one step of ``dt`` at a time) over arc lengths along the path (the
+    :class:`jaxabc.avoidance.Corridor` samples) and lateral offsets (multiples of
+    ``aside_speed * dt`` up to ``aside_offset``, inside the corridor): each step the vehicle may
+    move forward by up to ``fast_factor * usv_speed * dt``, backwards by up to
+    ``-back_factor * usv_speed * dt`` (both rounded down to whole samples) and one offset to
+    either side, and must end the step at least ``spare`` beyond every live mover's radius
+    from that mover's position during the step (``tracks[:, i]``), the criterion of
+    ``Rollout.collided`` with ``spare = 0``. The vehicle knows the future and has no
+    acceleration limit, so this is optimistic for it: where it says no, no vehicle on this path
+    could have made it. Only scenes without a current are supported (the speed over ground is
+    then ``usv_speed``).
+
+    Args:
+      scene: an unbatched :class:`jaxabc.Scene` without a current.
+      path: the planned path ``(P, 2)`` (or a Result), as given to :func:`jaxabc.simulate`.
+      tracks: ``(N, steps, M, 2)`` mover positions, e.g. from :func:`mover_tracks`.
+      dt: the rollouts' time step.
+      spare: separation beyond the radius that counts as clear.
+      params: the :class:`jaxabc.avoidance.AvoidParams` of the rollouts (speeds, offsets).
+      chunk: steps searched between checks for arrival.
+
+    Returns:
+      ``(N,)`` int32: the first step at which the goal can be reached, or -1 if it cannot
+      within the steps of ``tracks``.
+
+    Examples:
+      >>> import jax, numpy as np, jaxabc
+      >>> grid = np.ones((3, 9), bool); grid[1] = False  # a one-cell channel
+      >>> mv = jaxabc.Movers.constant_velocity([[5.5, 1.5]], [[0.0, 0.0]], radius=0.4)
+      >>> sc = jaxabc.Scene.from_grid(grid, (0.5, 1.5), (8.5, 1.5), movers=mv, margin=0.3)
+      >>> path = np.array([[0.5, 1.5], [8.5, 1.5]])
+      >>> tr = jaxabc.hindsight.mover_tracks(sc, jax.random.split(jax.random.key(0), 1),
+      ...                                    steps=200)
+      >>> jaxabc.hindsight.can_get_through(sc, path, tr).tolist()  # parked in the channel
+      [-1]
+    """
+    params = _av.AvoidParams() if params is None else params
+    p = _av._check(scene, path, dt, 1, params)
+    if np.any(np.asarray(scene.current) != 0):
+        raise ValueError("scene: can_get_through supports scenes without a current only")
+    tracks = jnp.asarray(tracks)
+    m = np.shape(scene.movers.pos)[0]
+    if tracks.ndim != 4 or tracks.shape[2:] != (m, 2):
+        raise ValueError(f"tracks: expected shape (N, steps, {m}, 2), got {tracks.shape}")
+    c = _av.corridor(scene, p, params)
+    n_s = c.gx.shape[0]
+    ds = float(c.total) / (n_s - 1)
+    v0 = float(scene.usv_speed)
+    fwd = int(np.floor(params.fast_factor * v0 * dt / ds + 1e-6))
+    back = int(np.floor(-params.back_factor * v0 * dt / ds + 1e-6))
+    step_off = params.aside_speed * dt
+    levels = int(np.floor(params.aside_offset / step_off + 1e-6))
+    if tracks.shape[0] == 0:
+        return jnp.zeros((0,), jnp.int32)
+    f = functools.partial(_reach, c.gx, c.gy, c.nx, c.ny, c.room_l, c.room_r,
+                          radius=scene.movers.radius, live=scene.movers.mask,
+                          spare=float(spare), fwd=fwd, back=back, levels=levels,
+                          step_off=float(step_off), chunk=int(chunk))
+    return jax.vmap(lambda t: f(tracks=t))(tracks)
