@@ -15,6 +15,13 @@
   and the mean success. ``reached`` and ``collided`` are checked against an independent
   distance-to-goal and separation computation on the returned trajectories.
 
+* **plan**: ``jaxabc.solve`` with ``Config(variant="abc")`` and ``Config(variant="iabc")`` on
+  the built-in mover scenes ``--plan-envs``, iabc once with the path cost of revision
+  ``--plan-baseline`` (``jaxabc/cost.py`` as it was there, whose mover penalty re-evaluated the
+  whole polygon with 16 samples per segment on every colony move) and once with today's, in
+  the same process, interleaved: the minimum and the median of ``--plan-repeats`` runs after
+  compilation each.
+
 ``--tiny`` runs a minute-sized version (a check that the script works, not for quoting).
 """
 
@@ -42,13 +49,13 @@ except ImportError:  # run as a module
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _baseline(rev: str):
-    """``jaxabc/avoidance.py`` as of git revision ``rev``, imported as a separate module."""
-    src = subprocess.run(["git", "show", f"{rev}:jaxabc/avoidance.py"], cwd=ROOT,
+def _baseline(rev: str, module: str = "avoidance"):
+    """``jaxabc/<module>.py`` as of git revision ``rev``, imported as a separate module."""
+    src = subprocess.run(["git", "show", f"{rev}:jaxabc/{module}.py"], cwd=ROOT,
                          capture_output=True, text=True, check=True).stdout
-    f = Path(tempfile.mkdtemp()) / "avoidance_baseline.py"
+    f = Path(tempfile.mkdtemp()) / f"{module}_baseline.py"
     f.write_text(src)
-    spec = importlib.util.spec_from_file_location("avoidance_baseline", f)
+    spec = importlib.util.spec_from_file_location(f"{module}_baseline", f)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -124,6 +131,84 @@ def speed(args, emit):
     emit("")
 
 
+def _solver(scene, config, cost_module=None):
+    """A jitted ``jaxabc.solve`` of ``scene`` (the config sized as solve sizes it) whose path
+    objective comes from ``cost_module`` (default: today's). Returns ``f(key) -> Result``."""
+    from jaxabc import planner
+
+    config, route = planner._size(scene, config)
+    params, still = config.params, planner._still_water(scene)
+    objective = (cost_module or jaxabc.cost).path_objective
+
+    def run(key):
+        saved = planner.path_objective
+        planner.path_objective = objective  # what _solve builds its objective with
+        try:
+            return planner._solve(scene, key, params, config.structure, still, route)
+        finally:
+            planner.path_objective = saved
+
+    return jax.jit(run)
+
+
+def plan(args, emit):
+    old = _baseline(args.plan_baseline, "cost")
+    rows = []
+    for i in args.plan_envs:
+        scene = jaxabc.scenes.paper_movers(i)
+        runs = {
+            "abc": _solver(scene, jaxabc.Config(variant="abc")),
+            "iabc before": _solver(scene, jaxabc.Config(variant="iabc"), old),
+            "iabc": _solver(scene, jaxabc.Config(variant="iabc")),
+        }
+        compile_s, times, res = {}, {k: [] for k in runs}, {}
+        for name, f in runs.items():
+            t0 = time.perf_counter()
+            res[name] = jax.block_until_ready(f(jax.random.key(0)))
+            compile_s[name] = time.perf_counter() - t0
+        for r in range(args.plan_repeats):  # interleaved, so that load hits all alike
+            for name, f in runs.items():
+                t0 = time.perf_counter()
+                jax.block_until_ready(f(jax.random.key(1 + r)))
+                times[name].append(time.perf_counter() - t0)
+        # The shipped solve gives the same plan as this harness's "iabc".
+        same = np.allclose(np.asarray(jaxabc.solve(scene, key=jax.random.key(0),
+                                                   config=jaxabc.Config(variant="iabc")).path),
+                           np.asarray(res["iabc"].path))
+        mn = {k: min(v) for k, v in times.items()}
+        md = {k: float(np.median(v)) for k, v in times.items()}
+        rows.append([
+            f"env. {i}", scene.movers.count,
+            f"{1e3 * md['abc']:.1f} / {1e3 * mn['abc']:.1f} ms",
+            f"{1e3 * md['iabc before']:.1f} / {1e3 * mn['iabc before']:.1f} ms",
+            f"{1e3 * md['iabc']:.1f} / {1e3 * mn['iabc']:.1f} ms",
+            f"{md['iabc before'] / md['abc']:.1f}x", f"{md['iabc'] / md['abc']:.1f}x",
+            f"{md['iabc before'] / md['iabc']:.1f}x",
+            f"{float(res['iabc before'].cost):.3f} / {float(res['iabc'].cost):.3f}",
+            f"{float(res['iabc before'].length):.2f} / {float(res['iabc'].length):.2f}",
+            f"{bool(res['iabc before'].feasible)} / {bool(res['iabc'].feasible)}",
+            " / ".join(f"{compile_s[k]:.0f}" for k in runs) + " s", same])
+    emit("### Planning with movers: iabc against abc, before and after\n")
+    emit(table(["scene", "movers", "abc (median / min)",
+                f"iabc before ({args.plan_baseline})", "iabc", "iabc / abc before",
+                "iabc / abc", "iabc speed-up", "iabc cost before / after",
+                "iabc length before / after", "feasible before / after",
+                "compile abc / before / iabc", "harness = jaxabc.solve"], rows))
+    emit("")
+    emit(f"jaxabc.solve with the default Config(variant=...) (200 iterations, 32 sources), key "
+         f"0 for compilation, then {args.plan_repeats} runs each (keys 1..) interleaved in one "
+         "process on a machine shared with other jobs: quote the ratios. 'before': the same "
+         f"planner with jaxabc/cost.py of revision {args.plan_baseline}, whose mover penalty "
+         "sampled every segment 16 times against every mover and re-evaluated the whole "
+         "polygon on every colony move. Now the penalty is integrated in closed form per "
+         "segment and mover (jaxabc.cost.disc_intrusion), a move updates the static part and "
+         "the durations of its two segments, and the penalty of the whole polygon is "
+         "re-evaluated at the new times. The two penalties agree to 0.1 % once the old one "
+         "samples densely (256 per segment); with its 16 samples the plans differ slightly "
+         "(cost, length).")
+    emit("")
+
+
 def suite(args, emit):
     seeds = (jaxabc.scenes.HELD_OUT_SEEDS if args.suite == "held-out"
              else jaxabc.scenes.TUNING_SEEDS)[: args.scenes]
@@ -182,15 +267,21 @@ def main():
     ap.add_argument("--suite", choices=("held-out", "tuning"), default="held-out")
     ap.add_argument("--scenes", type=int, default=50)
     ap.add_argument("--rollouts", type=int, default=200)
-    ap.add_argument("--only", choices=("speed", "suite"), default=None)
+    ap.add_argument("--plan-envs", default="1,2,3,4", help="built-in mover scenes to plan")
+    ap.add_argument("--plan-baseline", default="8ba02d9",
+                    help="git revision of jaxabc/cost.py for 'iabc before'")
+    ap.add_argument("--plan-repeats", type=int, default=9)
+    ap.add_argument("--only", choices=("speed", "suite", "plan"), default=None)
     ap.add_argument("--tiny", action="store_true", help="minute-sized run (not for quoting)")
     args = ap.parse_args()
     args.envs = [int(x) for x in args.envs.split(",")]
+    args.plan_envs = [int(x) for x in args.plan_envs.split(",")]
     args.shape = (20, 20)
     if args.tiny:
         args.speed_rollouts, args.envs, args.scenes, args.rollouts = 16, [3], 2, 8
-    if min(args.speed_rollouts, args.scenes, args.rollouts) < 1:
-        ap.error("--speed-rollouts, --scenes and --rollouts must be >= 1")
+        args.plan_envs, args.plan_repeats = [3], 2
+    if min(args.speed_rollouts, args.scenes, args.rollouts, args.plan_repeats) < 1:
+        ap.error("--speed-rollouts, --scenes, --rollouts and --plan-repeats must be >= 1")
 
     def emit(s=""):
         print(s, flush=True)
@@ -198,6 +289,8 @@ def main():
     emit(f"Machine: {machine()} (shared with other jobs).\n")
     if args.only in (None, "speed"):
         speed(args, emit)
+    if args.only in (None, "plan"):
+        plan(args, emit)
     if args.only in (None, "suite"):
         suite(args, emit)
 

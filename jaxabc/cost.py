@@ -22,7 +22,6 @@ import jax
 import jax.numpy as jnp
 
 from jaxabc import currents as _cur
-from jaxabc import movers as _mov
 from jaxabc.scene import SDF_RES, Scene
 
 OBJECTIVES = ("length", "time", "energy")
@@ -131,17 +130,124 @@ def _static_terms(a, b, scene: Scene, params: CostParams, corners, t0=None):
     return cost, duration, pts, length
 
 
-def _mover_penalty(pts, length, duration, t0, scene: Scene, params: CostParams, active):
+# Relative motion (cells over a segment) below this fraction of the safety radius is
+# stretched to it: the closed form's terms would cancel in float32.
+_SLOW_RELATIVE = 1e-2
+
+
+def disc_intrusion(r0, w, radius):
+    """``integral_0^1 relu(radius - |r0 + w s|) ds`` in closed form: how deep and for how long
+    a straight relative motion ``r0 -> r0 + w`` passes through a disc of ``radius`` about the
+    origin.
+
+    With ``d`` the distance of closest approach, ``q = |w|`` and ``s_c`` the parameter of the
+    closest approach, ``|r0 + w s| = sqrt(d^2 + q^2 (s - s_c)^2)``, whose antiderivative in
+    ``sigma = s - s_c`` is ``(sigma rho + d^2 / q asinh(q sigma / d)) / 2`` with
+    ``rho = sqrt(d^2 + q^2 sigma^2)``; it is evaluated over the part of ``[0, 1]`` inside
+    the disc. A relative motion slower than ``q = 0.01 radius`` (where the terms would
+    cancel in float32) is stretched about its midpoint to that length, which changes the
+    result by at most ``0.01 radius``. Differentiable (no NaN in the gradient).
+
+    Args:
+      r0: ``(..., 2)`` relative position at ``s = 0``.
+      w: ``(..., 2)`` relative displacement over ``s in [0, 1]``.
+      radius: ``(...)`` disc radius (>= 0).
+
+    Returns:
+      ``(...)`` the integral (0 where the motion stays outside the disc).
+
+    Examples:
+      >>> import jax.numpy as jnp
+      >>> from jaxabc.cost import disc_intrusion
+      >>> # Straight through the centre of a unit disc: relu(1 - |2 s - 1|), a triangle.
+      >>> round(float(disc_intrusion(jnp.array([-1.0, 0.0]), jnp.array([2.0, 0.0]), 1.0)), 4)
+      0.5
+    """
+    return _disc_intrusion(r0[..., 0], r0[..., 1], w[..., 0], w[..., 1], radius)
+
+
+def _disc_intrusion(rx, ry, wx, wy, radius):
+    """:func:`disc_intrusion` on x and y apart, with few divisions, square roots and one
+    logarithm per element (this is the inner loop of the iabc cost on CPU)."""
+    radius = jnp.maximum(radius, 0.0)
+    r2 = radius * radius
+    q2 = wx * wx + wy * wy
+    # Slow relative motion: stretched about its midpoint to _SLOW_RELATIVE * radius along
+    # itself (along x if none), which changes the result by at most that much (the integrand
+    # is 1-Lipschitz), and far less where the disc's edge is not crossed.
+    floor2 = (_SLOW_RELATIVE * _SLOW_RELATIVE) * r2 + 1e-30
+    slow = q2 < floor2
+    stretch = jnp.sqrt(floor2 / jnp.where(slow & (q2 > 0), q2, 1.0))
+    zero = slow & ~(q2 > 0)
+    wx2 = jnp.where(zero, jnp.sqrt(floor2), jnp.where(slow, wx * stretch, wx))
+    wy2 = jnp.where(zero, 0.0, jnp.where(slow, wy * stretch, wy))
+    rx, ry = rx + 0.5 * (wx - wx2), ry + 0.5 * (wy - wy2)
+    wx, wy = wx2, wy2
+    q2 = jnp.maximum(q2, floor2)
+    iq2 = 1.0 / q2
+    q = jnp.sqrt(q2)
+    sc = -(rx * wx + ry * wy) * iq2  # closest approach at s = sc ...
+    cross = rx * wy - ry * wx
+    d2 = cross * cross * iq2  # ... at distance sqrt(d2)
+    inside = d2 < r2
+    h = jnp.sqrt(jnp.where(inside, (r2 - d2) * iq2, 0.0))  # half-width (in s) in the disc
+    lo = jnp.clip(sc - h, 0.0, 1.0)
+    hi = jnp.clip(sc + h, 0.0, 1.0)
+    inside = inside & (hi > lo)
+    s1, s2 = lo - sc, hi - sc
+    rho1 = jnp.sqrt(d2 + q2 * s1 * s1)
+    rho2 = jnp.sqrt(d2 + q2 * s2 * s2)
+    # sgn(s2) asinh(q |s2| / d) - sgn(s1) asinh(q |s1| / d) as one logarithm:
+    # asinh(q |s| / d) = log(p / d) with p = q |s| + rho, free of cancellation for either sign.
+    p1, p2 = q * jnp.abs(s1) + rho1, q * jnp.abs(s2) + rho2
+    neg1, pos2 = s1 < 0, s2 >= 0
+    num = jnp.where(neg1, p1, 1.0) * jnp.where(pos2, p2, 1.0)
+    den = jnp.where(neg1, jnp.where(pos2, d2, p2), p1)
+    # (the floor keeps 1 / den^2 finite for the gradient; the term has a factor d2)
+    ratio = jnp.where(inside, jnp.maximum(num / jnp.maximum(den, 1e-15), 1.0), 1.0)
+    area = 0.5 * (s2 * rho2 - s1 * rho1 + d2 * q * iq2 * jnp.log(ratio))
+    return jnp.where(inside, jnp.maximum(radius * (hi - lo) - area, 0.0), 0.0)
+
+
+def _mover_penalty(a, b, length, duration, t0, scene: Scene, params: CostParams, active):
     """Eq. (7) with time: intrusion into the movers' predicted safety discs along segments
-    that start at times ``t0``."""
+    ``a -> b`` (``(..., 2)``) that start at times ``t0`` and take ``duration``.
+
+    The vehicle is taken to sail each segment at a uniform pace. A constant-velocity mover is
+    extrapolated (``pos + vel t``); a random walker is a disc at its position grown by what it
+    can cover within ``mover_horizon``. Per segment and mover, the intrusion
+    ``relu(radius + mover_clearance - separation)`` is integrated exactly over the segment
+    (:func:`disc_intrusion`, the relative motion being straight) and averaged:
+
+        mover_weight * length * sum_movers mean_segment relu(r + clearance - |p(t) - m(t)|)
+
+    Returns:
+      ``(...)`` penalty per segment.
+    """
     mv = scene.movers
-    t = (jnp.arange(params.samples, dtype=pts.dtype) + 0.5) / params.samples
-    ts = t0[..., None] + duration[..., None] * t  # (..., samples)
-    centres, radii = _mov.predict(mv, ts, params.mover_horizon)  # (..., n, M, 2)
-    dist = jnp.sqrt(jnp.sum((pts[..., None, :] - centres) ** 2, -1) + 1e-12)
-    act = mv.mask if active is None else active
-    intr = jnp.where(act, jax.nn.relu(radii + params.mover_clearance - dist), 0.0)
-    return params.mover_weight * length * jnp.mean(jnp.sum(intr, -1), -1)
+    lead = length.shape
+    # Movers on the leading axis and all segments flat on the trailing one: on CPU, XLA runs
+    # this elementwise work about 4x faster than with the (short) mover axis last.
+    ax, ay = a[..., 0].reshape(1, -1), a[..., 1].reshape(1, -1)
+    bx, by = b[..., 0].reshape(1, -1), b[..., 1].reshape(1, -1)
+    t0, dur = t0.reshape(1, -1), duration.reshape(1, -1)
+    cv = (~mv.walk)[:, None]
+    # Relative position at the segment's start and displacement over it (a random walker
+    # stays put, its disc grows instead). The products are taken before the selection so
+    # that a walker stays finite even for an infinite time.
+    vx, vy = mv.vel[:, :1], mv.vel[:, 1:]  # (M, 1)
+    rx = ax - mv.pos[:, :1] - jnp.where(cv, vx * t0, 0.0)
+    ry = ay - mv.pos[:, 1:] - jnp.where(cv, vy * t0, 0.0)
+    wx = bx - ax - jnp.where(cv, vx * dur, 0.0)
+    wy = by - ay - jnp.where(cv, vy * dur, 0.0)
+    grow = jnp.where(mv.walk, mv.speed * params.mover_horizon, 0.0)
+    radius = (mv.radius + grow + params.mover_clearance)[:, None]
+    act = (mv.mask if active is None else active)[:, None]
+    intr = jnp.where(act, _disc_intrusion(rx, ry, wx, wy, radius), 0.0)  # (M, N)
+    # The sum over movers as a product: XLA on CPU fuses a sum into the elementwise work
+    # above and then runs it about 10x slower (not vectorised).
+    total = (jnp.ones((1, intr.shape[0]), intr.dtype) @ intr).reshape(lead)
+    return params.mover_weight * length * total
 
 
 def _uses_movers(scene: Scene, params: CostParams) -> bool:
@@ -175,7 +281,7 @@ def segment_terms(a, b, scene: Scene, params: CostParams | None = None, corners=
         cost, duration, pts, length = _static_terms(a, b, scene, params, corners)
     if _uses_movers(scene, params):
         t0 = jnp.zeros(length.shape, a.dtype) if t0 is None else t0
-        cost = cost + _mover_penalty(pts, length, duration, t0, scene, params, active)
+        cost = cost + _mover_penalty(a, b, length, duration, t0, scene, params, active)
     return cost, duration
 
 
@@ -194,7 +300,7 @@ def polygon_terms(poly, scene: Scene, params: CostParams | None = None, corners=
     cost, dur, pts, length = _static_terms(a, b, scene, params, corners)
     if _uses_movers(scene, params):
         t0 = jnp.cumsum(dur, -1) - dur
-        cost = cost + _mover_penalty(pts, length, dur, t0, scene, params, active)
+        cost = cost + _mover_penalty(a, b, length, dur, t0, scene, params, active)
     return cost, dur
 
 
@@ -206,6 +312,13 @@ def polygon(waypoints, scene: Scene):
     return jnp.concatenate([s, waypoints, g], -2)
 
 
+class MoverAux(NamedTuple):
+    """What :func:`path_objective` keeps per source with a mover penalty."""
+
+    static: jax.Array  # (S, K + 1) segment costs without the mover penalty
+    duration: jax.Array  # (S, K + 1) time to sail each segment
+
+
 class PathObjective(NamedTuple):
     """The path cost as a colony objective over flat sources ``x (S, 2K)`` (a
     :class:`jaxabc.colony.Objective`).
@@ -213,6 +326,8 @@ class PathObjective(NamedTuple):
     ``full(x) -> (cost (S,), segment costs (S, K + 1))``; ``partial(x, dims, seg)``
     re-evaluates sources of which only waypoint ``dims // 2`` moved, from the segment costs
     ``seg`` of the sources they came from: only the two segments at that waypoint change.
+    With a mover penalty the ``aux`` is a :class:`MoverAux` instead of the segment costs
+    (see :func:`path_objective`).
     """
 
     full: Callable
@@ -223,9 +338,12 @@ def path_objective(scene: Scene, params: CostParams | None = None, *, waypoints:
                    active=None) -> PathObjective:
     """The incremental path objective of ``waypoints`` (``K``) interior waypoints.
 
-    With a time-parameterised mover penalty (``params.movers`` and a scene with movers), or
-    a current that changes with time, a move shifts the timing of every later segment, so
-    ``partial`` re-evaluates the whole polygon.
+    With a time-parameterised mover penalty (``params.movers`` and a scene with movers), a
+    move shifts the timing of every later segment: ``partial`` then updates the static part
+    and the durations of the two segments that moved (kept per source as a
+    :class:`MoverAux`, the ``aux`` of ``full``) and evaluates the closed-form mover penalty of
+    the whole polygon at the new times, which gives exactly what ``full`` gives. With a
+    current that changes with time, ``partial`` re-evaluates the whole polygon.
 
     Args:
       scene: an unbatched :class:`Scene`.
@@ -253,23 +371,59 @@ def path_objective(scene: Scene, params: CostParams | None = None, *, waypoints:
         return jnp.sum(seg, -1), seg
 
     # A current that changes with time: moving one waypoint changes when every later
-    # segment is sailed, so that case re-evaluates the whole polygon too.
+    # segment is sailed, so that case re-evaluates the whole polygon.
     timed_current = _cur.timed(scene) and (params.currents or params.objective != "length")
-    if _uses_movers(scene, params) or timed_current:
+    if timed_current:
         return PathObjective(full, lambda x, dims, aux: full(x))
 
-    def partial(x, dims, seg):
+    def moved(x, dims):
+        """The polygons and the two segments at the moved waypoint, re-evaluated without
+        movers: ``(poly, v, cost (S, 2), duration (S, 2))``."""
         s = x.shape[0]
         poly = polygon(x.reshape(s, k, 2), scene)
         v = dims // 2 + 1  # polygon vertex that moved
         rows = jnp.arange(s)
         prev, here, nxt = poly[rows, v - 1], poly[rows, v], poly[rows, v + 1]
-        c, _ = segment_terms(jnp.stack([prev, here], 1), jnp.stack([here, nxt], 1), scene,
-                             params, corners)
+        c, dur = segment_terms(jnp.stack([prev, here], 1), jnp.stack([here, nxt], 1), scene,
+                               params._replace(movers=False), corners)
+        return poly, v, c, dur
+
+    def put(v, new, old):
         # Select rather than scatter: much cheaper on CPU for these small rows.
         col = jnp.arange(k + 1)[None, :]
-        seg = jnp.where(col == (v - 1)[:, None], c[:, :1],
-                        jnp.where(col == v[:, None], c[:, 1:], seg))
+        return jnp.where(col == (v - 1)[:, None], new[:, :1],
+                         jnp.where(col == v[:, None], new[:, 1:], old))
+
+    if _uses_movers(scene, params):
+        # The mover penalty depends on when each segment is sailed, which a move changes for
+        # every later segment: the static part and the durations are kept per segment and
+        # updated at the two segments that moved; the (closed-form, cheap) mover penalty is
+        # then evaluated for the whole polygon at the new times. Exactly ``full``.
+        still = params._replace(movers=False)
+
+        def full_movers(x):
+            poly = polygon(x.reshape(x.shape[0], k, 2), scene)
+            a, b = poly[..., :-1, :], poly[..., 1:, :]
+            seg, dur = polygon_terms(poly, scene, still, corners)
+            return _with_movers(a, b, seg, dur), MoverAux(seg, dur)
+
+        def partial_movers(x, dims, aux):
+            poly, v, c, d = moved(x, dims)
+            seg, dur = put(v, c, aux.static), put(v, d, aux.duration)
+            return _with_movers(poly[..., :-1, :], poly[..., 1:, :], seg, dur), \
+                MoverAux(seg, dur)
+
+        def _with_movers(a, b, seg, dur):
+            length = jnp.sqrt(jnp.sum((b - a) ** 2, -1))
+            t0 = jnp.cumsum(dur, -1) - dur
+            pen = _mover_penalty(a, b, length, dur, t0, scene, params, active)
+            return jnp.sum(seg + pen, -1)
+
+        return PathObjective(full_movers, partial_movers)
+
+    def partial(x, dims, seg):
+        _, v, c, _ = moved(x, dims)
+        seg = put(v, c, seg)
         return jnp.sum(seg, -1), seg
 
     return PathObjective(full, partial)

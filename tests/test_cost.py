@@ -193,3 +193,114 @@ def test_path_cost_names_bad_waypoint_shapes(shape):
     scene = jaxabc.scenes.paper(1)
     with pytest.raises(ValueError, match=r"waypoints: expected \(K, 2\)"):
         path_cost(jnp.ones(shape), scene)
+
+
+# --------------------------------------------------------------------------------------------
+# The mover penalty (closed form)
+# --------------------------------------------------------------------------------------------
+
+
+def _dense_intrusion(r0, w, radius, n=8000):
+    """NumPy midpoint rule with ``n`` samples of ``mean_s relu(radius - |r0 + w s|)``."""
+    s = (np.arange(n) + 0.5) / n
+    p = r0[:, None, :] + w[:, None, :] * s[None, :, None]
+    return np.mean(np.maximum(radius[:, None] - np.linalg.norm(p, axis=-1), 0.0), -1)
+
+
+def test_disc_intrusion_matches_dense_sampling():
+    rng = np.random.default_rng(0)
+    n = 300
+    r0 = rng.normal(size=(n, 2)) * 1.5
+    w = rng.normal(size=(n, 2)) * 2.0
+    w[:40] *= 1e-4  # slow relative motion (stretched), and none at all
+    w[40:50] = 0.0
+    r0[50:60] = np.array([-1.0, 0.0]) * rng.uniform(0.5, 2, (10, 1))  # through the centre
+    w[50:60] = -2.0 * r0[50:60]
+    radius = rng.uniform(0.2, 1.5, n)
+    got = np.asarray(jax.jit(jaxabc.cost.disc_intrusion)(jnp.asarray(r0, jnp.float32),
+                                                jnp.asarray(w, jnp.float32),
+                                                jnp.asarray(radius, jnp.float32)))
+    want = _dense_intrusion(r0, w, radius)
+    assert 0.2 < np.mean(want > 0) < 0.8  # both kinds of case occur
+    np.testing.assert_allclose(got, want, atol=1e-4)
+    assert np.all(got[want == 0] == 0)
+
+
+def test_disc_intrusion_gradient_is_finite_and_matches_finite_differences():
+    r0 = jnp.array([[-1.0, 0.0], [-1.0, 0.3], [0.2, -0.9], [0.0, 0.0], [3.0, 3.0]])
+    w = jnp.array([[2.0, 0.0], [1.5, 0.1], [0.3, 1.6], [1e-7, 0.0], [1.0, 0.0]])
+    radius = jnp.ones(5)
+    f = jax.jit(lambda r, v: jnp.sum(jaxabc.cost.disc_intrusion(r, v, radius)))
+    g_r, g_w = jax.grad(f, argnums=(0, 1))(r0, w)
+    assert np.all(np.isfinite(g_r)) and np.all(np.isfinite(g_w))
+    eps = 1e-3
+    for i, j in [(1, 0), (1, 1), (2, 0), (2, 1)]:
+        e = jnp.zeros_like(r0).at[i, j].set(eps)
+        fd_r = (f(r0 + e, w) - f(r0 - e, w)) / (2 * eps)
+        fd_w = (f(r0, w + e) - f(r0, w - e)) / (2 * eps)
+        assert abs(float(g_r[i, j]) - float(fd_r)) < 5e-3
+        assert abs(float(g_w[i, j]) - float(fd_w)) < 5e-3
+
+
+def _mixed_mover_scene():
+    """paper_movers(3)'s map with two random walkers and two constant-velocity movers."""
+    walkers = jaxabc.Movers.random_walk([[5.5, 16.5], [13.5, 6.5]], radius=0.3, step=0.3)
+    cv = jaxabc.Movers.constant_velocity([[6.5, 10.5], [11.5, 3.5]], [[-0.4, 0.3], [0.5, 0.2]],
+                                         radius=0.4)
+    sc = jaxabc.scenes.paper_movers(3)
+    return sc._replace(movers=jax.tree_util.tree_map(jnp.asarray, walkers.concat(cv)))
+
+
+def test_mover_penalty_is_the_time_parameterised_intrusion_integral():
+    # Independent check: the vehicle at a uniform pace along each segment, movers at their
+    # extrapolated positions at the sampled times (walkers still, their disc grown), the
+    # intrusion averaged over 2000 samples per segment.
+    scene = _mixed_mover_scene()
+    params = CostParams(movers=True)
+    rng = np.random.default_rng(1)
+    way = rng.uniform(2, 18, (3, 4, 2))
+    poly = np.asarray(jaxabc.cost.polygon(jnp.asarray(way, jnp.float32), scene), np.float64)
+    terms = jax.jit(lambda q, sc: jaxabc.cost.polygon_terms(q, sc, params)[0]
+                    - jaxabc.cost.polygon_terms(q, sc, params._replace(movers=False))[0])
+    got = np.asarray(terms(jnp.asarray(poly, jnp.float32), scene))
+    mv = jax.tree_util.tree_map(np.asarray, scene.movers)
+    a, b = poly[:, :-1], poly[:, 1:]
+    length = np.linalg.norm(b - a, axis=-1)
+    dur = length / float(scene.usv_speed)
+    t0 = np.cumsum(dur, -1) - dur
+    s = (np.arange(2000) + 0.5) / 2000
+    p = a[..., None, :] + (b - a)[..., None, :] * s[:, None]  # (3, K+1, n, 2)
+    t = t0[..., None] + dur[..., None] * s  # (3, K+1, n)
+    vel = np.where(mv.walk[:, None], 0.0, mv.vel)
+    m = mv.pos + vel * t[..., None, None]  # (3, K+1, n, M, 2)
+    rad = mv.radius + np.where(mv.walk, mv.speed * params.mover_horizon, 0.0) \
+        + params.mover_clearance
+    sep = np.linalg.norm(p[..., None, :] - m, axis=-1)
+    want = params.mover_weight * length * np.sum(np.mean(np.maximum(rad - sep, 0), -2), -1)
+    assert np.any(want > 1.0)
+    np.testing.assert_allclose(got, want, atol=2e-3 * params.mover_weight)
+
+
+def test_path_objective_with_movers_partial_equals_full():
+    scene = _mixed_mover_scene()
+    k = 4
+    params = CostParams(movers=True)
+    rng = np.random.default_rng(3)
+    x = jnp.asarray(rng.uniform(1, 19, (6, 2 * k)), jnp.float32)
+    dims = jnp.asarray(rng.integers(0, 2 * k, 6) // 2 * 2, jnp.int32)
+    # Moving an early waypoint changes when the later segments are sailed (and so their
+    # constant-velocity mover penalty), which partial must see.
+    moved = x.at[jnp.arange(6), dims].add(0.9).at[jnp.arange(6), dims + 1].add(-0.6)
+
+    @jax.jit
+    def run(sc):
+        ob = jaxabc.cost.path_objective(sc, params, waypoints=k)
+        c, aux = ob.full(x)
+        return (c, aux, path_cost(x.reshape(6, k, 2), sc, params),
+                ob.partial(moved, dims, aux), ob.full(moved))
+
+    c, aux, direct, (c2, aux2), (want_c, want_aux) = run(scene)
+    assert isinstance(aux, jaxabc.cost.MoverAux)
+    np.testing.assert_allclose(c, direct, rtol=1e-5)
+    np.testing.assert_allclose(c2, want_c, rtol=1e-5)
+    np.testing.assert_allclose(aux2.duration, want_aux.duration, rtol=1e-6)
