@@ -50,7 +50,11 @@ def sections(quick: bool, peers_python: str | None):
         ("movingai", "MovingAI benchmark maps", "movingai.py",
          ["--n", "10", "--n-arena", "10", "--n-large", "8"] if q else []),
         ("movers_speed", "Moving obstacles: 1000 rollouts, before and after", "movers.py",
-         ["--only", "speed"] + (["--speed-rollouts", "50"] if q else ["--envs", "3"])),
+         ["--only", "speed"] + (["--speed-rollouts", "50"] if q
+                                else ["--envs", "3", "--before-rollouts", "100"])),
+        ("movers_plan", "Moving obstacles: iabc planning time against abc, before and after",
+         "movers.py", ["--only", "plan"] + (["--plan-envs", "3", "--plan-repeats", "2"]
+                                           if q else [])),
         ("movers_suite", "Moving obstacles: generated scenes, held-out seeds", "movers.py",
          ["--only", "suite"] + (["--scenes", "3", "--rollouts", "20"] if q else [])),
         ("streaming", "Streaming 10,000 scenes through fixed-size chunks", "streaming.py",

@@ -92,21 +92,25 @@ def speed(args, emit):
         plan = jaxabc.solve(scene, key=jax.random.key(0))
         path = np.asarray(plan.path)
         f_old = jax.jit(jax.vmap(lambda k, s=scene, p=path: old.simulate(s, p, key=k)))
+        k_old = keys[: args.before_rollouts]
         t0 = time.perf_counter()
-        f_old = f_old.lower(keys).compile()  # ahead of time: the slow batch runs once
+        f_old = f_old.lower(k_old).compile()  # ahead of time: the slow batch runs once
         c_old = time.perf_counter() - t0
         t0 = time.perf_counter()
-        r_old = jax.block_until_ready(f_old(keys))
-        s_old = time.perf_counter() - t0
+        r_old = jax.block_until_ready(f_old(k_old))
+        # Scaled to the full count: the vmapped batch costs its size times its slowest
+        # rollout's steps (the slowest of a subset is no slower than that of all).
+        s_old = (time.perf_counter() - t0) * len(keys) / len(k_old)
         t0 = time.perf_counter()
         jaxabc.simulate_batch(scene, path, keys)
         c_new = time.perf_counter() - t0
         t0 = time.perf_counter()
         r_new = jaxabc.simulate_batch(scene, path, keys)
         s_new = time.perf_counter() - t0
-        same = np.mean((np.asarray(r_old.reached) == np.asarray(r_new.reached))
-                       & (np.asarray(r_old.collided) == np.asarray(r_new.collided)))
-        du = float(np.max(np.abs(np.asarray(r_old.usv) - np.asarray(r_new.usv))))
+        n_old = len(k_old)
+        same = np.mean((np.asarray(r_old.reached) == np.asarray(r_new.reached)[:n_old])
+                       & (np.asarray(r_old.collided) == np.asarray(r_new.collided)[:n_old]))
+        du = float(np.max(np.abs(np.asarray(r_old.usv) - np.asarray(r_new.usv)[:n_old])))
         ok_r, ok_c = independent_check(scene, r_new, 0.1)
         at = np.asarray(r_new.arrival_time)
         at = at[np.isfinite(at)]
@@ -115,6 +119,11 @@ def speed(args, emit):
                      f"{c_old:.0f} s / {c_new - s_new:.0f} s", f"{100 * same:.1f} %",
                      f"{du:.1e}", f"{100 * ok_r:.0f} % / {100 * ok_c:.0f} %"])
     emit(f"### Speed: {args.speed_rollouts} rollouts of jaxabc.scenes.paper_movers(i)\n")
+    scaled = (f" 'before' ran the first {args.before_rollouts} keys and its time is scaled by "
+              f"{args.speed_rollouts}/{args.before_rollouts} (a vmapped batch costs its size "
+              "times the steps of its slowest rollout, and the slowest of a subset is no "
+              "slower, so the scaled figure favours 'before'); the agreement columns compare "
+              "those rollouts." if args.before_rollouts < args.speed_rollouts else "")
     emit(table(["scene", "movers", "arrival median / max", f"before ({args.baseline}), "
                 "vmapped simulate", "simulate_batch", "speed-up", "compile before / after",
                 "same reached & collided", "max |usv| difference",
@@ -126,29 +135,32 @@ def speed(args, emit):
          " every step computing the rules' prediction for every rollout); simulate_batch "
          "keeps 128 rollouts in flight, refills the slots of arrived rollouts every 100 steps"
          " and computes the prediction only for rollouts with a mover within the safety "
-         "distance. Compile 'before': ahead of time; 'after': first call minus second. "
-         "The two give the same trajectories up to float32 rounding (last column but two).")
+         "distance (its reductions over time samples written as elementwise minima, which "
+         "XLA on CPU runs vectorised). Compile 'before': ahead of time; 'after': first call "
+         "minus second. "
+         "The two give the same trajectories up to float32 rounding (last column but two)."
+         + scaled)
     emit("")
 
 
 def _solver(scene, config, cost_module=None):
-    """A jitted ``jaxabc.solve`` of ``scene`` (the config sized as solve sizes it) whose path
-    objective comes from ``cost_module`` (default: today's). Returns ``f(key) -> Result``."""
+    """``jaxabc.solve`` of ``scene`` compiled ahead of time as ``f(key) -> Result``, its path
+    objective taken from ``cost_module`` (default: today's ``jaxabc.cost``)."""
     from jaxabc import planner
 
-    config, route = planner._size(scene, config)
-    params, still = config.params, planner._still_water(scene)
-    objective = (cost_module or jaxabc.cost).path_objective
-
     def run(key):
-        saved = planner.path_objective
-        planner.path_objective = objective  # what _solve builds its objective with
-        try:
-            return planner._solve(scene, key, params, config.structure, still, route)
-        finally:
-            planner.path_objective = saved
+        return jaxabc.solve(scene, key=key, config=config)
 
-    return jax.jit(run)
+    if cost_module is None:
+        return jax.jit(run).lower(jax.random.key(0)).compile()
+    saved = planner.path_objective
+    planner.path_objective = cost_module.path_objective  # what solve builds its cost with
+    try:
+        f = jax.jit(run).lower(jax.random.key(0)).compile()
+    finally:
+        planner.path_objective = saved
+        jax.clear_caches()  # so that nothing traced with the old cost is reused
+    return f
 
 
 def plan(args, emit):
@@ -156,22 +168,20 @@ def plan(args, emit):
     rows = []
     for i in args.plan_envs:
         scene = jaxabc.scenes.paper_movers(i)
-        runs = {
-            "abc": _solver(scene, jaxabc.Config(variant="abc")),
-            "iabc before": _solver(scene, jaxabc.Config(variant="iabc"), old),
-            "iabc": _solver(scene, jaxabc.Config(variant="iabc")),
-        }
-        compile_s, times, res = {}, {k: [] for k in runs}, {}
-        for name, f in runs.items():
+        configs = [("iabc before", "iabc", old), ("abc", "abc", None), ("iabc", "iabc", None)]
+        runs, compile_s, res = {}, {}, {}
+        for name, variant, module in configs:
             t0 = time.perf_counter()
-            res[name] = jax.block_until_ready(f(jax.random.key(0)))
+            runs[name] = _solver(scene, jaxabc.Config(variant=variant), module)
             compile_s[name] = time.perf_counter() - t0
+            res[name] = jax.block_until_ready(runs[name](jax.random.key(0)))
+        times = {k: [] for k in runs}
         for r in range(args.plan_repeats):  # interleaved, so that load hits all alike
             for name, f in runs.items():
                 t0 = time.perf_counter()
                 jax.block_until_ready(f(jax.random.key(1 + r)))
                 times[name].append(time.perf_counter() - t0)
-        # The shipped solve gives the same plan as this harness's "iabc".
+        # The plain jaxabc.solve gives the same plan as the compiled "iabc".
         same = np.allclose(np.asarray(jaxabc.solve(scene, key=jax.random.key(0),
                                                    config=jaxabc.Config(variant="iabc")).path),
                            np.asarray(res["iabc"].path))
@@ -187,17 +197,18 @@ def plan(args, emit):
             f"{float(res['iabc before'].cost):.3f} / {float(res['iabc'].cost):.3f}",
             f"{float(res['iabc before'].length):.2f} / {float(res['iabc'].length):.2f}",
             f"{bool(res['iabc before'].feasible)} / {bool(res['iabc'].feasible)}",
-            " / ".join(f"{compile_s[k]:.0f}" for k in runs) + " s", same])
+            " / ".join(f"{compile_s[k]:.0f}" for k in ("abc", "iabc before", "iabc")) + " s",
+            same])
     emit("### Planning with movers: iabc against abc, before and after\n")
     emit(table(["scene", "movers", "abc (median / min)",
                 f"iabc before ({args.plan_baseline})", "iabc", "iabc / abc before",
                 "iabc / abc", "iabc speed-up", "iabc cost before / after",
                 "iabc length before / after", "feasible before / after",
-                "compile abc / before / iabc", "harness = jaxabc.solve"], rows))
+                "compile abc / before / iabc", "iabc = plain jaxabc.solve"], rows))
     emit("")
-    emit(f"jaxabc.solve with the default Config(variant=...) (200 iterations, 32 sources), key "
-         f"0 for compilation, then {args.plan_repeats} runs each (keys 1..) interleaved in one "
-         "process on a machine shared with other jobs: quote the ratios. 'before': the same "
+    emit(f"jaxabc.solve with the default Config(variant=...) (200 iterations, 32 sources), "
+         f"compiled ahead of time, then {args.plan_repeats} runs each (keys 1..) interleaved in "
+         "one process on a machine shared with other jobs: quote the ratios. 'before': the same "
          f"planner with jaxabc/cost.py of revision {args.plan_baseline}, whose mover penalty "
          "sampled every segment 16 times against every mover and re-evaluated the whole "
          "polygon on every colony move. Now the penalty is integrated in closed form per "
@@ -263,6 +274,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--speed-rollouts", type=int, default=1000)
     ap.add_argument("--envs", default="1,3", help="built-in mover scenes for the speed table")
+    ap.add_argument("--before-rollouts", type=int, default=None,
+                    help="rollouts of the 'before' run, its time scaled (default: all)")
     ap.add_argument("--baseline", default="44fd291", help="git revision for 'before'")
     ap.add_argument("--suite", choices=("held-out", "tuning"), default="held-out")
     ap.add_argument("--scenes", type=int, default=50)
@@ -280,7 +293,10 @@ def main():
     if args.tiny:
         args.speed_rollouts, args.envs, args.scenes, args.rollouts = 16, [3], 2, 8
         args.plan_envs, args.plan_repeats = [3], 2
-    if min(args.speed_rollouts, args.scenes, args.rollouts, args.plan_repeats) < 1:
+    args.before_rollouts = min(args.before_rollouts or args.speed_rollouts,
+                               args.speed_rollouts)
+    if min(args.speed_rollouts, args.scenes, args.rollouts, args.plan_repeats,
+           args.before_rollouts) < 1:
         ap.error("--speed-rollouts, --scenes, --rollouts and --plan-repeats must be >= 1")
 
     def emit(s=""):

@@ -337,11 +337,18 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
     dq = jnp.sqrt(ddx * ddx + ddy * ddy)[:, None]
     dm = dt * (jnp.sqrt(hx * hx + hy * hy) + grow)[col]
     between = 0.5 * (sep[1:] + sep[:-1] - dq - dm)
-    sep = jnp.minimum(jnp.min(sep, 0), jnp.min(between, 0))  # (M*H, A*F)
+    sep = jnp.minimum(_lead_min(sep), _lead_min(between))  # (M*H, A*F)
     sep = jnp.where(ok[col], sep, jnp.inf)
-    worst = jnp.min(sep, 0).reshape(n_a, n_f)
+    worst = _lead_min(sep).reshape(n_a, n_f)
     return jnp.max(worst, 1)
 
+
+
+def _lead_min(x):
+    """``jnp.min(x, 0)`` as a chain of elementwise minima: XLA on CPU fuses a reduction over
+    the leading axis into the elementwise work that produces ``x`` and then runs it several
+    times slower (not vectorised)."""
+    return functools.reduce(jnp.minimum, [x[i] for i in range(x.shape[0])])
 
 
 def predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, live, walk,
