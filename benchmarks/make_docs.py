@@ -54,7 +54,7 @@ def sections(quick: bool, peers_python: str | None):
                                 else ["--envs", "3", "--before-rollouts", "100"])),
         ("movers_plan", "Moving obstacles: iabc planning time against abc, before and after",
          "movers.py", ["--only", "plan"] + (["--plan-envs", "3", "--plan-repeats", "2"]
-                                           if q else [])),
+                                           if q else ["--plan-envs", "1,3"])),
         ("movers_suite", "Moving obstacles: generated scenes, held-out seeds", "movers.py",
          ["--only", "suite"] + (["--scenes", "3", "--rollouts", "20"] if q else [])),
         ("streaming", "Streaming 10,000 scenes through fixed-size chunks", "streaming.py",

@@ -148,19 +148,24 @@ def _solver(scene, config, cost_module=None):
     objective taken from ``cost_module`` (default: today's ``jaxabc.cost``)."""
     from jaxabc import planner
 
-    def run(key):
-        return jaxabc.solve(scene, key=key, config=config)
+    config = jaxabc.size_config(scene, config)  # K from the seed route, before tracing
+
+    def run(sc, key):  # the scene traced, as solve has it (not folded in as a constant)
+        return jaxabc.solve(sc, key=key, config=config)
+
+    def compiled():
+        f = jax.jit(run).lower(scene, jax.random.key(0)).compile()
+        return lambda key: f(scene, key)
 
     if cost_module is None:
-        return jax.jit(run).lower(jax.random.key(0)).compile()
+        return compiled()
     saved = planner.path_objective
     planner.path_objective = cost_module.path_objective  # what solve builds its cost with
     try:
-        f = jax.jit(run).lower(jax.random.key(0)).compile()
+        return compiled()
     finally:
         planner.path_objective = saved
         jax.clear_caches()  # so that nothing traced with the old cost is reused
-    return f
 
 
 def plan(args, emit):
@@ -168,48 +173,56 @@ def plan(args, emit):
     rows = []
     for i in args.plan_envs:
         scene = jaxabc.scenes.paper_movers(i)
-        configs = [("iabc before", "iabc", old), ("abc", "abc", None), ("iabc", "iabc", None)]
+        # abc and iabc: jaxabc.solve as it is called. 'before' and 'after': the same solve
+        # compiled ahead of time inside jit, with the old and with today's cost.
+        configs = [("iabc before", "iabc", old), ("iabc after", "iabc", None),
+                   ("abc", "abc", None), ("iabc", "iabc", None)]
         runs, compile_s, res = {}, {}, {}
         for name, variant, module in configs:
             t0 = time.perf_counter()
-            runs[name] = _solver(scene, jaxabc.Config(variant=variant), module)
-            compile_s[name] = time.perf_counter() - t0
+            if name in ("abc", "iabc"):
+                cfg = jaxabc.Config(variant=variant)
+                runs[name] = (lambda key, c=cfg, sc=scene: jaxabc.solve(sc, key=key, config=c))
+            else:
+                runs[name] = _solver(scene, jaxabc.Config(variant=variant), module)
             res[name] = jax.block_until_ready(runs[name](jax.random.key(0)))
+            compile_s[name] = time.perf_counter() - t0
         times = {k: [] for k in runs}
         for r in range(args.plan_repeats):  # interleaved, so that load hits all alike
             for name, f in runs.items():
                 t0 = time.perf_counter()
                 jax.block_until_ready(f(jax.random.key(1 + r)))
                 times[name].append(time.perf_counter() - t0)
-        # The plain jaxabc.solve gives the same plan as the compiled "iabc".
-        same = np.allclose(np.asarray(jaxabc.solve(scene, key=jax.random.key(0),
-                                                   config=jaxabc.Config(variant="iabc")).path),
-                           np.asarray(res["iabc"].path))
+        same = np.allclose(np.asarray(res["iabc after"].path), np.asarray(res["iabc"].path))
         mn = {k: min(v) for k, v in times.items()}
         md = {k: float(np.median(v)) for k, v in times.items()}
+
+        def ms(k, md=md, mn=mn):
+            return f"{1e3 * md[k]:.1f} / {1e3 * mn[k]:.1f} ms"
+
         rows.append([
-            f"env. {i}", scene.movers.count,
-            f"{1e3 * md['abc']:.1f} / {1e3 * mn['abc']:.1f} ms",
-            f"{1e3 * md['iabc before']:.1f} / {1e3 * mn['iabc before']:.1f} ms",
-            f"{1e3 * md['iabc']:.1f} / {1e3 * mn['iabc']:.1f} ms",
-            f"{md['iabc before'] / md['abc']:.1f}x", f"{md['iabc'] / md['abc']:.1f}x",
-            f"{md['iabc before'] / md['iabc']:.1f}x",
+            f"env. {i}", scene.movers.count, ms("abc"), ms("iabc"),
+            f"{md['iabc'] / md['abc']:.1f}x", ms("iabc before"), ms("iabc after"),
+            f"{md['iabc before'] / md['abc']:.1f}x",
+            f"{md['iabc before'] / md['iabc after']:.1f}x",
             f"{float(res['iabc before'].cost):.3f} / {float(res['iabc'].cost):.3f}",
             f"{float(res['iabc before'].length):.2f} / {float(res['iabc'].length):.2f}",
             f"{bool(res['iabc before'].feasible)} / {bool(res['iabc'].feasible)}",
-            " / ".join(f"{compile_s[k]:.0f}" for k in ("abc", "iabc before", "iabc")) + " s",
+            " / ".join(f"{compile_s[k]:.0f}" for k in ("abc", "iabc", "iabc before")) + " s",
             same])
     emit("### Planning with movers: iabc against abc, before and after\n")
-    emit(table(["scene", "movers", "abc (median / min)",
-                f"iabc before ({args.plan_baseline})", "iabc", "iabc / abc before",
-                "iabc / abc", "iabc speed-up", "iabc cost before / after",
+    emit(table(["scene", "movers", "abc (median / min)", "iabc", "iabc / abc",
+                f"iabc before ({args.plan_baseline}), in jit", "iabc after, in jit",
+                "iabc before / abc", "iabc speed-up (in jit)", "iabc cost before / after",
                 "iabc length before / after", "feasible before / after",
-                "compile abc / before / iabc", "iabc = plain jaxabc.solve"], rows))
+                "compile abc / iabc / before", "same plan in jit"], rows))
     emit("")
-    emit(f"jaxabc.solve with the default Config(variant=...) (200 iterations, 32 sources), "
-         f"compiled ahead of time, then {args.plan_repeats} runs each (keys 1..) interleaved in "
-         "one process on a machine shared with other jobs: quote the ratios. 'before': the same "
-         f"planner with jaxabc/cost.py of revision {args.plan_baseline}, whose mover penalty "
+    emit(f"abc, iabc: jaxabc.solve with the default Config(variant=...) (200 iterations, 32 "
+         "sources). 'in jit': the same solve inside jax.jit (scene and key traced), compiled "
+         "ahead of time, with today's cost ('after') and with jaxabc/cost.py of revision "
+         f"{args.plan_baseline} ('before'). Key 0 for compilation, then {args.plan_repeats} "
+         "runs of each (keys 1..) interleaved in one process on a machine shared with other "
+         "jobs: quote the ratios. The old mover penalty "
          "sampled every segment 16 times against every mover and re-evaluated the whole "
          "polygon on every colony move. Now the penalty is integrated in closed form per "
          "segment and mover (jaxabc.cost.disc_intrusion), a move updates the static part and "
