@@ -142,9 +142,9 @@ def speed(args, emit):
          " and computes the prediction only for rollouts with a mover within the safety "
          "distance (its reductions over time samples written as elementwise minima, which "
          "XLA on CPU runs vectorised). Compile 'before': ahead of time; 'after': first call "
-         "minus second. "
-         "The two give the same trajectories up to float32 rounding (last column but two)."
-         + scaled)
+         "minus second. The usv difference is the largest over the compared rollouts "
+         "(float32 rounding where the rules are those of 'before'; since then the rules have "
+         "changed, e.g. backing off faster, and so have some trajectories)." + scaled)
     emit("")
 
 
