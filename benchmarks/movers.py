@@ -20,6 +20,13 @@
   (with ``spare`` 0, and with the rules' buffer to spare)? Success is then also reported over
   the winnable rollouts only, and the collisions of the unwinnable ones.
 
+* **plan**: ``jaxabc.solve`` with ``Config(variant="abc")`` and ``Config(variant="iabc")`` on
+  the built-in mover scenes ``--plan-envs``, iabc once with the path cost of revision
+  ``--plan-baseline`` (``jaxabc/cost.py`` as it was there, whose mover penalty re-evaluated the
+  whole polygon with 16 samples per segment on every colony move) and once with today's, in
+  the same process, interleaved: the minimum and the median of ``--plan-repeats`` runs after
+  compilation each.
+
 ``--tiny`` runs a minute-sized version (a check that the script works, not for quoting).
 """
 
@@ -47,13 +54,13 @@ except ImportError:  # run as a module
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _baseline(rev: str):
-    """``jaxabc/avoidance.py`` as of git revision ``rev``, imported as a separate module."""
-    src = subprocess.run(["git", "show", f"{rev}:jaxabc/avoidance.py"], cwd=ROOT,
+def _baseline(rev: str, module: str = "avoidance"):
+    """``jaxabc/<module>.py`` as of git revision ``rev``, imported as a separate module."""
+    src = subprocess.run(["git", "show", f"{rev}:jaxabc/{module}.py"], cwd=ROOT,
                          capture_output=True, text=True, check=True).stdout
-    f = Path(tempfile.mkdtemp()) / "avoidance_baseline.py"
+    f = Path(tempfile.mkdtemp()) / f"{module}_baseline.py"
     f.write_text(src)
-    spec = importlib.util.spec_from_file_location("avoidance_baseline", f)
+    spec = importlib.util.spec_from_file_location(f"{module}_baseline", f)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -90,21 +97,25 @@ def speed(args, emit):
         plan = jaxabc.solve(scene, key=jax.random.key(0))
         path = np.asarray(plan.path)
         f_old = jax.jit(jax.vmap(lambda k, s=scene, p=path: old.simulate(s, p, key=k)))
+        k_old = keys[: args.before_rollouts]
         t0 = time.perf_counter()
-        f_old = f_old.lower(keys).compile()  # ahead of time: the slow batch runs once
+        f_old = f_old.lower(k_old).compile()  # ahead of time: the slow batch runs once
         c_old = time.perf_counter() - t0
         t0 = time.perf_counter()
-        r_old = jax.block_until_ready(f_old(keys))
-        s_old = time.perf_counter() - t0
+        r_old = jax.block_until_ready(f_old(k_old))
+        # Scaled to the full count: the vmapped batch costs its size times its slowest
+        # rollout's steps (the slowest of a subset is no slower than that of all).
+        s_old = (time.perf_counter() - t0) * len(keys) / len(k_old)
         t0 = time.perf_counter()
         jaxabc.simulate_batch(scene, path, keys)
         c_new = time.perf_counter() - t0
         t0 = time.perf_counter()
         r_new = jaxabc.simulate_batch(scene, path, keys)
         s_new = time.perf_counter() - t0
-        same = np.mean((np.asarray(r_old.reached) == np.asarray(r_new.reached))
-                       & (np.asarray(r_old.collided) == np.asarray(r_new.collided)))
-        du = float(np.max(np.abs(np.asarray(r_old.usv) - np.asarray(r_new.usv))))
+        n_old = len(k_old)
+        same = np.mean((np.asarray(r_old.reached) == np.asarray(r_new.reached)[:n_old])
+                       & (np.asarray(r_old.collided) == np.asarray(r_new.collided)[:n_old]))
+        du = float(np.max(np.abs(np.asarray(r_old.usv) - np.asarray(r_new.usv)[:n_old])))
         ok_r, ok_c = independent_check(scene, r_new, 0.1)
         at = np.asarray(r_new.arrival_time)
         at = at[np.isfinite(at)]
@@ -113,6 +124,11 @@ def speed(args, emit):
                      f"{c_old:.0f} s / {c_new - s_new:.0f} s", f"{100 * same:.1f} %",
                      f"{du:.1e}", f"{100 * ok_r:.0f} % / {100 * ok_c:.0f} %"])
     emit(f"### Speed: {args.speed_rollouts} rollouts of jaxabc.scenes.paper_movers(i)\n")
+    scaled = (f" 'before' ran the first {args.before_rollouts} keys and its time is scaled by "
+              f"{args.speed_rollouts}/{args.before_rollouts} (a vmapped batch costs its size "
+              "times the steps of its slowest rollout, and the slowest of a subset is no "
+              "slower, so the scaled figure favours 'before'); the agreement columns compare "
+              "those rollouts." if args.before_rollouts < args.speed_rollouts else "")
     emit(table(["scene", "movers", "arrival median / max", f"before ({args.baseline}), "
                 "vmapped simulate", "simulate_batch", "speed-up", "compile before / after",
                 "same reached & collided", "max |usv| difference",
@@ -124,8 +140,101 @@ def speed(args, emit):
          " every step computing the rules' prediction for every rollout); simulate_batch "
          "keeps 128 rollouts in flight, refills the slots of arrived rollouts every 100 steps"
          " and computes the prediction only for rollouts with a mover within the safety "
-         "distance. Compile 'before': ahead of time; 'after': first call minus second. "
-         "The two give the same trajectories up to float32 rounding (last column but two).")
+         "distance (its reductions over time samples written as elementwise minima, which "
+         "XLA on CPU runs vectorised). Compile 'before': ahead of time; 'after': first call "
+         "minus second. The usv difference is the largest over the compared rollouts "
+         "(float32 rounding where the rules are those of 'before'; since then the rules have "
+         "changed, e.g. backing off faster, and so have some trajectories)." + scaled)
+    emit("")
+
+
+def _solver(scene, config, cost_module=None):
+    """``jaxabc.solve`` of ``scene`` compiled ahead of time as ``f(key) -> Result``, its path
+    objective taken from ``cost_module`` (default: today's ``jaxabc.cost``)."""
+    from jaxabc import planner
+
+    config = jaxabc.size_config(scene, config)  # K from the seed route, before tracing
+
+    def run(sc, key):  # the scene traced, as solve has it (not folded in as a constant)
+        return jaxabc.solve(sc, key=key, config=config)
+
+    def compiled():
+        f = jax.jit(run).lower(scene, jax.random.key(0)).compile()
+        return lambda key: f(scene, key)
+
+    if cost_module is None:
+        return compiled()
+    saved = planner.path_objective
+    planner.path_objective = cost_module.path_objective  # what solve builds its cost with
+    try:
+        return compiled()
+    finally:
+        planner.path_objective = saved
+        jax.clear_caches()  # so that nothing traced with the old cost is reused
+
+
+def plan(args, emit):
+    old = _baseline(args.plan_baseline, "cost")
+    rows = []
+    for i in args.plan_envs:
+        scene = jaxabc.scenes.paper_movers(i)
+        # abc and iabc: jaxabc.solve as it is called. 'before' and 'after': the same solve
+        # compiled ahead of time inside jit, with the old and with today's cost.
+        configs = [("iabc before", "iabc", old), ("iabc after", "iabc", None),
+                   ("abc", "abc", None), ("iabc", "iabc", None)]
+        runs, compile_s, res = {}, {}, {}
+        for name, variant, module in configs:
+            t0 = time.perf_counter()
+            if name in ("abc", "iabc"):
+                cfg = jaxabc.Config(variant=variant)
+                runs[name] = (lambda key, c=cfg, sc=scene: jaxabc.solve(sc, key=key, config=c))
+            else:
+                runs[name] = _solver(scene, jaxabc.Config(variant=variant), module)
+            res[name] = jax.block_until_ready(runs[name](jax.random.key(0)))
+            compile_s[name] = time.perf_counter() - t0
+        times = {k: [] for k in runs}
+        for r in range(args.plan_repeats):  # interleaved, so that load hits all alike
+            for name, f in runs.items():
+                t0 = time.perf_counter()
+                jax.block_until_ready(f(jax.random.key(1 + r)))
+                times[name].append(time.perf_counter() - t0)
+        same = np.allclose(np.asarray(res["iabc after"].path), np.asarray(res["iabc"].path))
+        mn = {k: min(v) for k, v in times.items()}
+        md = {k: float(np.median(v)) for k, v in times.items()}
+
+        def ms(k, md=md, mn=mn):
+            return f"{1e3 * md[k]:.1f} / {1e3 * mn[k]:.1f} ms"
+
+        rows.append([
+            f"env. {i}", scene.movers.count, ms("abc"), ms("iabc"),
+            f"{md['iabc'] / md['abc']:.1f}x", ms("iabc before"), ms("iabc after"),
+            f"{md['iabc before'] / md['abc']:.1f}x",
+            f"{md['iabc before'] / md['iabc after']:.1f}x",
+            f"{float(res['iabc before'].cost):.3f} / {float(res['iabc'].cost):.3f}",
+            f"{float(res['iabc before'].length):.2f} / {float(res['iabc'].length):.2f}",
+            f"{bool(res['iabc before'].feasible)} / {bool(res['iabc'].feasible)}",
+            " / ".join(f"{compile_s[k]:.0f}" for k in ("abc", "iabc", "iabc before")) + " s",
+            same])
+    emit("### Planning with movers: iabc against abc, before and after\n")
+    emit(table(["scene", "movers", "abc (median / min)", "iabc", "iabc / abc",
+                f"iabc before ({args.plan_baseline}), in jit", "iabc after, in jit",
+                "iabc before / abc", "iabc speed-up (in jit)", "iabc cost before / after",
+                "iabc length before / after", "feasible before / after",
+                "compile abc / iabc / before", "same plan in jit"], rows))
+    emit("")
+    emit(f"abc, iabc: jaxabc.solve with the default Config(variant=...) (200 iterations, 32 "
+         "sources). 'in jit': the same solve inside jax.jit (scene and key traced), compiled "
+         "ahead of time, with today's cost ('after') and with jaxabc/cost.py of revision "
+         f"{args.plan_baseline} ('before'). Key 0 for compilation, then {args.plan_repeats} "
+         "runs of each (keys 1..) interleaved in one process on a machine shared with other "
+         "jobs: quote the ratios. The old mover penalty "
+         "sampled every segment 16 times against every mover and re-evaluated the whole "
+         "polygon on every colony move. Now the penalty is integrated in closed form per "
+         "segment and mover (jaxabc.cost.disc_intrusion), a move updates the static part and "
+         "the durations of its two segments, and the penalty of the whole polygon is "
+         "re-evaluated at the new times. The two penalties agree to 0.1 % once the old one "
+         "samples densely (256 per segment); with its 16 samples the plans differ slightly "
+         "(cost, length).")
     emit("")
 
 
@@ -238,20 +347,31 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--speed-rollouts", type=int, default=1000)
     ap.add_argument("--envs", default="1,3", help="built-in mover scenes for the speed table")
+    ap.add_argument("--before-rollouts", type=int, default=None,
+                    help="rollouts of the 'before' run, its time scaled (default: all)")
     ap.add_argument("--baseline", default="44fd291", help="git revision for 'before'")
     ap.add_argument("--suite", choices=("held-out", "tuning"), default="held-out")
     ap.add_argument("--scenes", type=int, default=50)
     ap.add_argument("--first", type=int, default=0, help="index of the first seed in the set")
     ap.add_argument("--rollouts", type=int, default=200)
-    ap.add_argument("--only", choices=("speed", "suite"), default=None)
+    ap.add_argument("--plan-envs", default="1,2,3,4", help="built-in mover scenes to plan")
+    ap.add_argument("--plan-baseline", default="8ba02d9",
+                    help="git revision of jaxabc/cost.py for 'iabc before'")
+    ap.add_argument("--plan-repeats", type=int, default=9)
+    ap.add_argument("--only", choices=("speed", "suite", "plan"), default=None)
     ap.add_argument("--tiny", action="store_true", help="minute-sized run (not for quoting)")
     args = ap.parse_args()
     args.envs = [int(x) for x in args.envs.split(",")]
+    args.plan_envs = [int(x) for x in args.plan_envs.split(",")]
     args.shape = (20, 20)
     if args.tiny:
         args.speed_rollouts, args.envs, args.scenes, args.rollouts = 16, [3], 2, 8
-    if min(args.speed_rollouts, args.scenes, args.rollouts) < 1:
-        ap.error("--speed-rollouts, --scenes and --rollouts must be >= 1")
+        args.plan_envs, args.plan_repeats = [3], 2
+    args.before_rollouts = min(args.before_rollouts or args.speed_rollouts,
+                               args.speed_rollouts)
+    if min(args.speed_rollouts, args.scenes, args.rollouts, args.plan_repeats,
+           args.before_rollouts) < 1:
+        ap.error("--speed-rollouts, --scenes, --rollouts and --plan-repeats must be >= 1")
 
     def emit(s=""):
         print(s, flush=True)
@@ -259,6 +379,8 @@ def main():
     emit(f"Machine: {machine()} (shared with other jobs).\n")
     if args.only in (None, "speed"):
         speed(args, emit)
+    if args.only in (None, "plan"):
+        plan(args, emit)
     if args.only in (None, "suite"):
         suite(args, emit)
 
