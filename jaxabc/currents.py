@@ -431,3 +431,74 @@ def energy_work(m: Motion, speed):
     at constant ground speed ``speed`` is this divided by ``speed``)."""
     vtw = speed * m.e[..., None, :] - m.current
     return m.length * jnp.mean(jnp.sum(vtw * vtw, -1) ** 1.5, -1)
+
+
+# --- Costs of straight stretches and lattice moves (the seed search) --------------------------
+
+SEED_OBJECTIVES = ("time", "energy")
+
+
+def stretch_cost(a, b, scene, objective: str = "time", *, max_crab=math.pi / 3,
+                 samples: int = 4):
+    """Travel time or energy of straight stretches ``a -> b (..., 2)`` in the scene's current
+    (the motion model of the module docstring, ``samples`` pieces each), ``inf`` where a
+    piece cannot be sailed (crab angle beyond ``max_crab``, or no headway).
+
+    A time-varying current is taken at the departure (``scene.current``): this is the
+    current of the seed search, not of the path's final travel time.
+
+    Args:
+      a, b: ``(..., 2)`` world points.
+      scene: a :class:`jaxabc.Scene`.
+      objective: ``"time"`` or ``"energy"`` (``integral |v_tw|^3 dt`` at constant ground
+        speed).
+      max_crab: crab-angle limit, radians.
+      samples: pieces per stretch (midpoint rule).
+
+    Returns:
+      ``(...)`` costs.
+
+    Examples:
+      >>> import jax.numpy as jnp, jaxabc
+      >>> s = jaxabc.Scene.from_grid(jnp.zeros((4, 4), bool), (0.5, 0.5), (3.5, 0.5),
+      ...                            current=uniform("E", 0.5))
+      >>> a = jnp.array([[0.5, 0.5], [3.5, 0.5], [0.5, 0.5]])
+      >>> b = jnp.array([[3.5, 0.5], [0.5, 0.5], [0.5, 3.5]])
+      >>> stretch_cost(a, b, s).tolist()  # with, against, across the current
+      [2.0, 6.0, 3.464...]
+      >>> stretch_cost(a[2], b[2], s, max_crab=0.5).tolist()  # a 30 deg crab is too much
+      inf
+    """
+    if objective not in SEED_OBJECTIVES:
+        raise ValueError(f"objective: one of {SEED_OBJECTIVES}, got {objective!r}")
+    speed = scene.usv_speed
+    length, e, pts = sample_segments(jnp.asarray(a, jnp.float32), jnp.asarray(b, jnp.float32),
+                                     samples)
+    m = _motion_from(length, e, pts, current_at(pts, scene.current), speed)
+    ok = jnp.all(stretch_ok(m.ground_speed, m.sin_crab, speed, max_crab), -1)
+    cost = m.duration if objective == "time" else energy_work(m, speed) / speed
+    return jnp.where(ok, cost, jnp.inf)
+
+
+def move_costs(scene, objective: str = "time", *, max_crab=math.pi / 3, samples: int = 4):
+    """``(8, H, W)`` cost of each 8-neighbour move between cell centres, in the order of
+    :data:`jaxabc.gridsearch.MOVES`, by :func:`stretch_cost` (``inf``: the move cannot be
+    sailed). Blocked cells and corner cutting are the grid search's business, not this.
+
+    Examples:
+      >>> import jax.numpy as jnp, jaxabc
+      >>> s = jaxabc.Scene.from_grid(jnp.zeros((3, 3), bool), (0.5, 0.5), (2.5, 0.5),
+      ...                            current=uniform("E", 0.95))
+      >>> c = move_costs(s)  # north, south, west, east, then the diagonals
+      >>> [round(float(x), 3) for x in c[:, 1, 1]]
+      [inf, inf, 20.0, 0.513, 20.488, 1.001, 20.488, 1.001]
+    """
+    from jaxabc.gridsearch import MOVES  # local import: gridsearch does not know currents
+
+    h, w = scene.grid.shape[-2:]
+    rows, cols = jnp.meshgrid(jnp.arange(h), jnp.arange(w), indexing="ij")
+    a = jnp.stack([cols + 0.5, h - rows - 0.5], -1).astype(jnp.float32)  # (H, W, 2) centres
+    step = jnp.array([(dc, -dr) for dr, dc in MOVES], jnp.float32)  # world (dx, dy)
+    b = a[None] + step[:, None, None]
+    return stretch_cost(jnp.broadcast_to(a, b.shape), b, scene, objective,
+                        max_crab=max_crab, samples=samples)

@@ -168,7 +168,7 @@ def grid_route(grid, start, goal, max_steps: int):
     return pts, d[start_rc[0], start_rc[1]], reachable
 
 
-def anchors_needed(route, is_clear, *, window: int = 16, samples: int = 64):
+def anchors_needed(route, is_clear, *, window: int = 16, samples: int = 64, chord_ok=None):
     """Interior waypoints that :func:`string_pull` needs to reach the goal with every chord
     checked (the same greedy line-of-sight step, window and test).
 
@@ -176,6 +176,7 @@ def anchors_needed(route, is_clear, *, window: int = 16, samples: int = 64):
       route: ``(L, 2)`` route points from start to goal (padded with the goal), as
         :func:`grid_route` returns them.
       is_clear: ``is_clear(points (..., 2)) -> (...) bool``.
+      chord_ok: optional further test of the chords, as in :func:`string_pull`.
 
     Returns:
       ``()`` int32: the anchor count (0 when the goal is in sight of the start).
@@ -200,7 +201,10 @@ def anchors_needed(route, is_clear, *, window: int = 16, samples: int = 64):
         j = jnp.minimum(a + offs, n - 1)
         p, q = route[a], route[j]
         pts = p[None, None] + t[None, :, None] * (q - p[None])[:, None]
-        ok = jnp.all(is_clear(pts), -1) | (offs == 1)
+        ok = jnp.all(is_clear(pts), -1)
+        if chord_ok is not None:
+            ok = ok & chord_ok(a, j)
+        ok = ok | (offs == 1)
         nxt = jnp.minimum(jnp.max(jnp.where(ok, j, a + 1)), n - 1)
         return nxt, count + 1
 
@@ -208,7 +212,8 @@ def anchors_needed(route, is_clear, *, window: int = 16, samples: int = 64):
     return jnp.maximum(steps - 1, 0).astype(jnp.int32)  # the last step lands on the goal
 
 
-def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: int = 64):
+def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: int = 64,
+                chord_ok=None):
     """Shortcuts a grid route into ``num_points`` interior waypoints (greedy line of sight).
 
     From the current anchor, the next anchor is the furthest route point within ``window``
@@ -221,6 +226,9 @@ def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: 
       route: ``(L, 2)`` route points from start to goal (padded with the goal).
       is_clear: ``is_clear(points (..., 2)) -> (...) bool``.
       num_points: ``K``.
+      chord_ok: optional ``chord_ok(a () int, j (window,) int) -> (window,) bool``, a further
+        test of the chords from route point ``a`` to route points ``j`` (the seed in a
+        current accepts a shortcut only if it is not slower than the route it replaces).
 
     Returns:
       ``(K, 2)`` waypoints.
@@ -234,7 +242,10 @@ def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: 
         j = jnp.minimum(a + offs, n - 1)
         p, q = route[a], route[j]
         pts = p[None, None] + t[None, :, None] * (q - p[None])[:, None]
-        ok = jnp.all(is_clear(pts), -1) | (offs == 1)
+        ok = jnp.all(is_clear(pts), -1)
+        if chord_ok is not None:
+            ok = ok & chord_ok(a, j)
+        ok = ok | (offs == 1)
         nxt = jnp.max(jnp.where(ok, j, a + 1))
         nxt = jnp.minimum(nxt, n - 1)
         return nxt, nxt
@@ -263,3 +274,130 @@ def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: 
 
     (poly, _), _ = jax.lax.scan(split, (poly, count), None, length=num_points)
     return poly[1:-1]
+
+
+# --- Weighted moves (travel time or energy under a current) ----------------------------------
+
+MOVES = _MOVES  # (dr, dc) of the 8 moves, the order of a ``(8, H, W)`` move-cost array
+
+
+def _oriented(cost):
+    """The move costs ``(8, H, W)`` (order :data:`MOVES`) as the ``(vertical, up-left,
+    up-right)`` triples of the four sweep orientations of :func:`distance_field`: each cell's
+    moves towards the row (column) that its sweep relaxes it from."""
+    n, s, w, e, nw, ne, sw, se = cost
+    down = (n, nw, ne)
+    up = (s[::-1], sw[::-1], se[::-1])
+    east = (w.T, nw.T, sw.T)
+    west = (e.T[::-1], ne.T[::-1], se.T[::-1])
+    return down, up, east, west
+
+
+def weighted_distance_field(grid, goal_rc, move_cost):
+    """Cost of the cheapest 8-connected route from every cell to ``goal_rc`` under per-move
+    costs (the same sweeps as :func:`distance_field`, with a cost per cell and direction).
+
+    The moves are those of :func:`distance_field` (free cells, no corner cutting); a move
+    whose cost is ``inf`` is not a move (a current the vehicle cannot sail, say). Costs may
+    differ by direction (with and against a current): ``move_cost[m, r, c]`` is the cost of
+    leaving cell ``(r, c)`` by move ``MOVES[m]``. The sweeps repeat until nothing changes, so
+    the field is the exact cheapest-route cost for any non-negative costs.
+
+    Args:
+      grid: ``(H, W)`` bool, True = blocked.
+      goal_rc: ``(row, col)`` of the goal cell.
+      move_cost: ``(8, H, W)`` float32, non-negative (``inf``: not a move).
+
+    Returns:
+      ``(H, W)`` float32 route costs to the goal (``inf`` where unreachable or blocked).
+
+    Examples:
+      >>> import numpy as np
+      >>> g = np.zeros((1, 3), bool)
+      >>> cost = np.ones((8, 1, 3), np.float32); cost[3] = 0.5  # eastward moves are cheap
+      >>> [float(x) for x in weighted_distance_field(g, (0, 2), cost)[0]]
+      [1.0, 0.5, 0.0]
+      >>> [float(x) for x in weighted_distance_field(g, (0, 0), cost)[0]]
+      [0.0, 1.0, 2.0]
+    """
+    grid = jnp.asarray(grid, bool)
+    h, w = grid.shape
+    free = ~grid
+    cost = jnp.where(_move_ok(free), jnp.asarray(move_cost, jnp.float32), jnp.inf)
+    d0 = jnp.full((h, w), jnp.inf, jnp.float32).at[goal_rc].set(0.0)
+    d0 = jnp.where(free, d0, jnp.inf)
+    down, up, east, west = _oriented(cost)
+
+    def one_pass(d):
+        d = _sweep_down(d, down)
+        d = _sweep_down(d[::-1], up)[::-1]
+        t = _sweep_down(d.T, east)
+        t = _sweep_down(t[::-1], west)[::-1]
+        return t.T
+
+    def body(c):
+        d, _ = c
+        n = one_pass(d)
+        return n, jnp.any(n < d)
+
+    d, _ = jax.lax.while_loop(lambda c: c[1], body, (d0, jnp.asarray(True)))
+    return d
+
+
+def weighted_route(grid, start, goal, max_steps: int, move_cost):
+    """Cells of a cheapest 8-connected route under per-move costs (see
+    :func:`weighted_distance_field`), like :func:`grid_route`.
+
+    Args:
+      grid: ``(H, W)`` bool.
+      start, goal: ``(2,)`` world points.
+      max_steps: length of the returned route (static).
+      move_cost: ``(8, H, W)`` float32 (order :data:`MOVES`; ``inf``: not a move).
+
+    Returns:
+      ``(points (max_steps + 1, 2), length, reachable, to_go (max_steps + 1,))``: the route
+      as :func:`grid_route` gives it, its length in cells (cell to cell), whether the goal is
+      reachable, and the remaining route cost from each point's cell to the goal (so the cost
+      of the stretch from point ``i`` to point ``j`` is ``to_go[i] - to_go[j]``).
+
+    Examples:
+      >>> import numpy as np, jax.numpy as jnp
+      >>> cost = np.ones((8, 3, 3), np.float32)
+      >>> cost[[0, 4, 5]] = np.inf  # no move has a northward part...
+      >>> cost[0, :, 0] = 1.0  # ...but north along the west column
+      >>> pts, length, ok, to_go = weighted_route(np.zeros((3, 3), bool), jnp.array([1.5, 0.5]),
+      ...                                         jnp.array([1.5, 2.5]), 4, cost)
+      >>> pts.tolist(), float(length), to_go.tolist()
+      ([[1.5, 0.5], [0.5, 0.5], [0.5, 1.5], [0.5, 2.5], [1.5, 2.5]], 4.0, [4.0, 3.0, 2.0, 1.0, 0.0])
+    """
+    h, w = grid.shape
+    goal_rc = _cell_of(goal, h, w)
+    free = ~jnp.asarray(grid, bool)
+    cost = jnp.where(_move_ok(free), jnp.asarray(move_cost, jnp.float32), jnp.inf)
+    d = weighted_distance_field(grid, goal_rc, cost)
+    steps = jnp.array([math.hypot(dr, dc) for dr, dc in _MOVES], jnp.float32)
+    moves = jnp.array(_MOVES, jnp.int32)
+    dp = jnp.pad(d, 1, constant_values=jnp.inf)
+    start_rc = jnp.stack(_cell_of(start, h, w))
+    reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
+
+    def body(carry, _):
+        rc, length = carry
+        r, c = rc[0], rc[1]
+        nb = dp[1 + r + moves[:, 0], 1 + c + moves[:, 1]]
+        val = nb + cost[:, r, c]
+        m = jnp.argmin(val)
+        at_goal = (r == goal_rc[0]) & (c == goal_rc[1])
+        move = jnp.isfinite(val[m]) & ~at_goal
+        nxt = jnp.where(move, rc + moves[m], rc)
+        return (nxt, length + jnp.where(move, steps[m], 0.0)), nxt
+
+    (_, length), cells = jax.lax.scan(body, (start_rc, jnp.float32(0.0)), None,
+                                      length=max_steps)
+    cells = jnp.concatenate([start_rc[None], cells], 0)
+    centres = jnp.stack([cells[:, 1] + 0.5, h - cells[:, 0] - 0.5], -1).astype(jnp.float32)
+    at_goal = (cells[:, 0] == goal_rc[0]) & (cells[:, 1] == goal_rc[1])
+    pts = jnp.where(at_goal[:, None], goal[None], centres)
+    pts = pts.at[0].set(jnp.where(at_goal[0], goal, start))
+    to_go = d[cells[:, 0], cells[:, 1]]
+    return pts, jnp.where(reachable, length, jnp.inf), reachable, to_go

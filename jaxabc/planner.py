@@ -142,7 +142,9 @@ class Config:
       smooth_rounds: collision-check rounds of the smoother; 0 = unchecked smoothing.
       penalty_weight, penalty_buffer, penalty_samples: the obstacle penalty of the cost
         (:mod:`jaxabc.cost`).
-      init: ``"grid"`` (default: sources scattered around a shortest 8-connected grid route),
+      init: ``"grid"`` (default: sources scattered around a shortest 8-connected grid route;
+        for ``objective="time"``/``"energy"`` in a current, around the fastest (cheapest)
+        one, each move weighted by its time or energy and unsailable moves left out),
         ``"uniform"`` (the paper's Eq. 2) or ``"line"`` (around the straight start-goal line).
       init_noise: standard deviation (cells) of the largest scatter around the initial route
         (unused by ``init="uniform"`` under ``variant="abc"``).
@@ -344,7 +346,9 @@ class Result(NamedTuple):
     #                   plus the penalties of the config (obstacles; iabc: current, movers)
     history: jax.Array  # (iterations,) best cost after each iteration
     evaluations: jax.Array  # () int32, cost evaluations the colony counted
-    grid_length: jax.Array  # () 8-connected grid route length cell-to-cell (inf: unreachable)
+    grid_length: jax.Array  # () 8-connected seed route length cell-to-cell (inf: unreachable);
+    #                          the shortest route, or the fastest (cheapest) one under a current
+    #                          for objective "time" ("energy")
     travel_time: jax.Array  # () time to sail `path` under the current (inf: a stretch fails)
 
 
@@ -380,8 +384,43 @@ def _seed_is_clear(scene: Scene, buffer):
     return is_clear
 
 
-def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, route=None):
+def _seed_mode(cfg: Config, still: bool) -> str:
+    """What the seed's grid search minimises: ``"length"`` (octile moves), or the time or
+    energy of each move under the current for those objectives (in still water the
+    shortest route is also the fastest, so the plain search serves)."""
+    return "length" if still or cfg.objective == "length" else cfg.objective
+
+
+def _seed_route(scene: Scene, mode: str, max_crab):
+    """The seed's grid route: ``(points, length, reachable)`` of a shortest route, or for a
+    current-aware ``mode`` the cheapest route by move time (energy), with its ``to_go``
+    costs as a fourth element (:func:`gridsearch.weighted_route`)."""
     h, w = scene.shape
+    if mode == "length":
+        return gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
+    cost = currents.move_costs(scene, mode, max_crab=max_crab)
+    return gridsearch.weighted_route(scene.grid, scene.start, scene.goal, h * w, cost)
+
+
+def _seed_chord_ok(scene: Scene, route, mode: str, max_crab, window: int):
+    """The string pulling's extra chord test in a current: a shortcut from route point ``a``
+    to ``j`` is taken only if it is sailable and not slower (costlier) than the lattice
+    route between them, so the seed stays on the fast route (``None`` for ``"length"``)."""
+    if mode == "length":
+        return None
+    pts, to_go = route[0], route[3]
+
+    def chord_ok(a, j):
+        chord = currents.stretch_cost(pts[a][None], pts[j], scene, mode, max_crab=max_crab,
+                                      samples=4 * window)
+        along = to_go[a] - to_go[j]
+        return chord <= along + 1e-4 * jnp.abs(along)
+
+    return chord_ok
+
+
+def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, route=None,
+                     still: bool = False):
     s, k = cfg.num_sources, cfg.waypoints
     if cfg.init == "uniform":
         u = jax.random.uniform(key, (s, 2 * k))
@@ -389,12 +428,15 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
         return x0, jnp.asarray(jnp.inf), x0[0]
     line = jnp.linspace(scene.start, scene.goal, k + 2)[1:-1]
     if cfg.init == "grid":
+        mode = _seed_mode(cfg, still)
         if route is None:
-            route = gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
-        route, glen, ok = route
-        is_clear = _seed_is_clear(scene, p.penalty_buffer)
+            route = _seed_route(scene, mode, p.max_crab)
         win = cfg.window
-        pulled = gridsearch.string_pull(route, is_clear, k, window=win, samples=4 * win)
+        chord_ok = _seed_chord_ok(scene, route, mode, p.max_crab, win)
+        route, glen, ok = route[:3]
+        is_clear = _seed_is_clear(scene, p.penalty_buffer)
+        pulled = gridsearch.string_pull(route, is_clear, k, window=win, samples=4 * win,
+                                        chord_ok=chord_ok)
         base = jnp.where(ok, pulled, line)
         glen = jnp.where(ok, glen, jnp.inf)
     else:
@@ -432,7 +474,7 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     hi = jnp.tile(jnp.stack([w - scene.margin, h - scene.margin]), k)
     objective = _path_objective(scene, cfg, p, still)
     k_init, k_run = jax.random.split(key)
-    x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi, route)
+    x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi, route, still)
     sampler = None
     if cfg.improved:
         # iabc scouts search around the best source instead of the whole box.
@@ -515,16 +557,19 @@ def waypoints_for(anchors: int) -> int:
     return -(-need // top) * top
 
 
-def _route_and_anchors(scene: Scene, buffer, window: int):
-    """The seed's grid route and the anchors its string pulling needs (jitted below)."""
-    h, w = scene.shape
-    route = gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
+def _route_and_anchors(scene: Scene, buffer, window: int, mode: str = "length",
+                       max_crab=_P.max_crab):
+    """The seed's grid route and the anchors its string pulling needs (jitted below);
+    ``mode``: :func:`_seed_mode`."""
+    route = _seed_route(scene, mode, max_crab)
     need = gridsearch.anchors_needed(route[0], _seed_is_clear(scene, buffer), window=window,
-                                     samples=4 * window)
+                                     samples=4 * window,
+                                     chord_ok=_seed_chord_ok(scene, route, mode, max_crab,
+                                                             window))
     return route, jnp.where(route[2], need, 0)
 
 
-_route_and_anchors_jit = jax.jit(_route_and_anchors, static_argnums=2)
+_route_and_anchors_jit = jax.jit(_route_and_anchors, static_argnums=(2, 3))
 
 
 def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
@@ -543,15 +588,18 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
             "possible under jax.vmap/jit of solve (traced scenes); size the config first, "
             "config = jaxabc.size_config(scenes, config), or give an integer waypoints")
     buffer = jnp.asarray(config.penalty_buffer, jnp.result_type(float))
+    # Like the buffer, the crab limit of the seed route is the config's own.
+    crab = jnp.asarray(config.max_crab, jnp.result_type(float))
+    mode = _seed_mode(config, _still_water(scenes))
     if scenes.grid.ndim == 3:
         # Chunked like solve_batch itself, so that sizing a long batch stays within memory.
         b = scenes.grid.shape[0]
         keys = jax.random.split(jax.random.key(0), b) if keys is None else keys
-        route, need = batching.map_batch(_route_batch, scenes, keys, shared=(buffer,),
-                                         static=(config.window,), chunk=chunk,
+        route, need = batching.map_batch(_route_batch, scenes, keys, shared=(buffer, crab),
+                                         static=(config.window, mode), chunk=chunk,
                                          devices=devices)
     else:
-        route, need = _route_and_anchors_jit(scenes, buffer, config.window)
+        route, need = _route_and_anchors_jit(scenes, buffer, config.window, mode, crab)
     k = waypoints_for(int(jnp.max(need)))
     return config.replace(waypoints=k, seed_window=config.window), route
 
@@ -706,9 +754,9 @@ def _solve_batch_routed(batch, keys, params, config, still=False):
                                                                             keys)
 
 
-def _route_batch(scenes, keys, buffer, window):
+def _route_batch(scenes, keys, buffer, crab, window, mode="length"):
     del keys  # map_batch passes keys; the route search is deterministic
-    return jax.vmap(lambda s: _route_and_anchors(s, buffer, window))(scenes)
+    return jax.vmap(lambda s: _route_and_anchors(s, buffer, window, mode, crab))(scenes)
 
 
 def solve_batch(scenes: Scene, keys=None, config: Config | None = None,

@@ -696,3 +696,149 @@ def chart_time(chart, path, speed, departure=0.0, km_step=0.25):
                 return math.inf
             t += length / n / s
     return t - float(departure)
+
+
+def _sail_pieces(a, b, field, speed, max_crab, pieces):
+    """Time of the straight stretch ``a -> b`` at the midpoints of ``pieces`` equal pieces
+    (the heading-corrected ground speed), ``inf`` if a piece is beyond the crab limit or
+    makes no headway."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    d = b - a
+    length = float(np.hypot(*d))
+    e = d / length
+    t = (np.arange(pieces) + 0.5) / pieces
+    c = bilinear_current(field, a + t[:, None] * d)
+    cross = c[:, 0] * e[1] - c[:, 1] * e[0]
+    if np.any(np.abs(cross) > speed * math.sin(max_crab)):
+        return math.inf
+    s = c @ e + np.sqrt(speed ** 2 - cross ** 2)
+    if np.any(s <= 1e-3 * speed):
+        return math.inf
+    return float(np.sum(length / pieces / s))
+
+
+def current_lattice_times(grid, goal_rc, field, speed, max_crab=math.pi / 3, pieces=4):
+    """Fastest 8-connected route time from every cell centre to ``goal_rc`` in a current.
+
+    Moves as :func:`octile_distances` (no corner cutting); each move between cell centres
+    takes the time of :func:`_sail_pieces` (``pieces`` midpoint samples, bilinear current),
+    and a move that cannot be sailed is no move. Moves are directed (with or against the
+    current), so the Dijkstra runs from the goal over reversed moves.
+
+    Returns:
+        ``(H, W)`` float64, ``inf`` where blocked or unreachable.
+    """
+    grid = _check_grid(grid)
+    h, w = grid.shape
+    dist = np.full((h, w), math.inf)
+    goal = (int(goal_rc[0]), int(goal_rc[1]))
+    if grid[goal]:
+        return dist
+    moves = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
+    dist[goal] = 0.0
+    heap = [(0.0, goal)]
+    while heap:
+        d, (r, c) = heapq.heappop(heap)
+        if d > dist[r, c]:
+            continue
+        for dr, dc in moves:  # a move (dr, dc) from (r - dr, c - dc) arrives at (r, c)
+            pr, pc = r - dr, c - dc
+            if not (0 <= pr < h and 0 <= pc < w) or grid[pr, pc]:
+                continue
+            if dr and dc and (grid[pr + dr, pc] or grid[pr, pc + dc]):
+                continue
+            t = _sail_pieces(cell_centre(grid.shape, pr, pc), cell_centre(grid.shape, r, c),
+                             field, speed, max_crab, pieces)
+            if d + t < dist[pr, pc]:
+                dist[pr, pc] = d + t
+                heapq.heappush(heap, (d + t, (pr, pc)))
+    return dist
+
+
+def time_optimal_lattice(grid, start_xy, goal_xy, field, speed, *, margin=0.1,
+                         max_crab=math.pi / 3, sub=2, reach=3, ds=0.05):
+    """A fine-lattice time-optimal route in a current: an upper bound on the fastest path.
+
+    Nodes are the points of a lattice of spacing ``1 / sub`` cells (offset half a spacing
+    from the map corner) plus the start and the goal; edges join nodes that differ by
+    ``(di, dj)`` lattice steps with ``max(|di|, |dj|) <= reach`` and ``gcd(di, dj) == 1``
+    (``reach=3``: 32 headings), and the start and the goal to every node within 1.5 cells.
+    An edge is kept when every point of it is at least ``margin`` from the blocked cells and
+    the map border (checked at steps of ``ds`` against the exact clearance on a lattice of
+    spacing ``ds / 2``, less the Lipschitz bound of the distance between lattice and sample
+    point, so kept edges are truly clear) and it can be sailed: every ``ds`` piece within the
+    crab limit with positive ground speed (bilinear current, heading correction). Edge time
+    is ``sum ds_i / s_i``. scipy's Dijkstra then finds the fastest lattice route.
+
+    Returns:
+        ``(time, path (M, 2))``; ``(inf, None)`` when the goal cannot be reached.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    grid = _check_grid(grid)
+    h, w = grid.shape
+    # Exact clearance on a fine raster; a point within r of a raster point has at least
+    # (raster value - r) clearance (distance fields are 1-Lipschitz).
+    step = ds / 2
+    fx = np.arange(0.0, w + 1e-9, step)
+    fy = np.arange(0.0, h + 1e-9, step)
+    fxx, fyy = np.meshgrid(fx, fy)
+    fine = point_clearance(grid, np.stack([fxx.ravel(), fyy.ravel()], 1)).reshape(fxx.shape)
+
+    def clear(pts):
+        i = np.clip(np.rint(pts[:, 1] / step).astype(int), 0, fy.size - 1)
+        j = np.clip(np.rint(pts[:, 0] / step).astype(int), 0, fx.size - 1)
+        return fine[i, j] - step * SQRT2 / 2 >= margin
+
+    xs = (np.arange(sub * w) + 0.5) / sub
+    ys = (np.arange(sub * h) + 0.5) / sub
+    nx, ny = xs.size, ys.size
+    gx, gy = np.meshgrid(xs, ys)  # node (iy, ix) at (xs[ix], ys[iy])
+    nodes = np.concatenate([np.stack([gx.ravel(), gy.ravel()], 1),
+                            np.asarray([start_xy, goal_xy], np.float64)])
+    n_lat = nx * ny
+    src, dst = [], []
+    for di in range(-reach, reach + 1):
+        for dj in range(-reach, reach + 1):
+            if (di, dj) == (0, 0) or math.gcd(di, dj) != 1:
+                continue
+            iy, ix = np.mgrid[max(0, -di):min(ny, ny - di), max(0, -dj):min(nx, nx - dj)]
+            src.append((iy * nx + ix).ravel())
+            dst.append(((iy + di) * nx + (ix + dj)).ravel())
+    def near(p):
+        return np.nonzero(np.hypot(nodes[:n_lat, 0] - p[0], nodes[:n_lat, 1] - p[1]) <= 1.5)[0]
+
+    out_of_start, into_goal = near(start_xy), near(goal_xy)
+    src += [np.full(out_of_start.size, n_lat), into_goal]
+    dst += [out_of_start, np.full(into_goal.size, n_lat + 1)]
+    src, dst = np.concatenate(src), np.concatenate(dst)
+    a, b = nodes[src], nodes[dst]
+    length = np.hypot(*(b - a).T)
+    n = np.maximum(2, np.ceil(length / ds).astype(int))
+    times = np.full(src.size, np.inf)
+    for m in np.unique(n):  # edges with the same number of pieces together
+        sel = np.nonzero(n == m)[0]
+        t = (np.arange(m) + 0.5) / m
+        pts = a[sel, None] + t[None, :, None] * (b[sel] - a[sel])[:, None]
+        flat = pts.reshape(-1, 2)
+        ok = np.all(clear(flat).reshape(sel.size, m), 1)
+        ok &= clear(a[sel]) & clear(b[sel])
+        e = (b[sel] - a[sel]) / length[sel, None]
+        c = bilinear_current(field, flat).reshape(sel.size, m, 2)
+        cross = c[..., 0] * e[:, None, 1] - c[..., 1] * e[:, None, 0]
+        sailable = np.all(np.abs(cross) <= speed * math.sin(max_crab), 1)
+        s = np.einsum("kmi,ki->km", c, e) + np.sqrt(np.maximum(speed ** 2 - cross ** 2, 0.0))
+        sailable &= np.all(s > 1e-3 * speed, 1)
+        tt = np.sum(length[sel, None] / m / np.maximum(s, 1e-12), 1)
+        times[sel] = np.where(ok & sailable, tt, np.inf)
+    keep = np.isfinite(times)
+    graph = csr_matrix((times[keep], (src[keep], dst[keep])), shape=(n_lat + 2, n_lat + 2))
+    dist, pred = dijkstra(graph, indices=n_lat, return_predecessors=True)
+    if not np.isfinite(dist[n_lat + 1]):
+        return math.inf, None
+    path, k = [], n_lat + 1
+    while k >= 0:
+        path.append(nodes[k])
+        k = pred[k]
+    return float(dist[n_lat + 1]), np.asarray(path[::-1])

@@ -19,6 +19,11 @@ import jaxabc
 from jaxabc import currents
 from jaxabc.cost import CostParams, polygon_terms, segment_terms
 
+try:
+    from . import reference as ref
+except ImportError:  # tests/ is not a package: pytest puts tests/ itself on sys.path
+    import reference as ref
+
 S2 = math.sqrt(0.5)
 
 
@@ -456,3 +461,108 @@ def test_scene_rejects_non_finite_current(bad):
 def test_scene_rejects_bad_usv_speed(speed):
     with pytest.raises(ValueError, match="usv_speed"):
         jaxabc.Scene.from_grid(np.zeros((4, 6), bool), (0.5, 0.5), (5.5, 3.5), usv_speed=speed)
+
+
+# --------------------------------------------------------------------------------------------
+# Current-aware seed search (objective "time" / "energy")
+# --------------------------------------------------------------------------------------------
+
+
+_costs = jax.jit(currents.move_costs)
+_field = jax.jit(jaxabc.gridsearch.weighted_distance_field)
+
+
+def _fast_route(scene):
+    cost = currents.move_costs(scene)
+    return jaxabc.gridsearch.weighted_route(scene.grid, scene.start, scene.goal, 24, cost)
+
+
+_fast_route_jit = jax.jit(_fast_route)
+H, W = 7, 9  # one shape for the seed-search tests below (one compilation each)
+
+
+def test_weighted_field_matches_independent_dijkstra():
+    """Move times under a current, swept by the grid search, equal a separate directed
+    Dijkstra with its own move times (tests/reference.py); the current is strong enough that
+    some moves cannot be sailed."""
+    rng = np.random.default_rng(5)
+    g = rng.random((H, W)) < 0.2
+    g[3, 4] = False
+    cur = np.stack([0.6 + 0.4 * rng.random((H, W)), 0.5 * rng.standard_normal((H, W))],
+                   -1).astype(np.float32)
+    scene = jaxabc.Scene.from_grid(g, (0.5, 0.5), (4.5, 3.5), current=cur)
+    cost = _costs(scene)
+    assert np.isinf(np.asarray(cost)).any()  # some moves cannot be sailed
+    want = ref.current_lattice_times(g, (3, 4), cur, 1.0, pieces=4)
+    got = np.asarray(_field(g, (3, 4), cost), np.float64)
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+    fin = np.isfinite(want)
+    assert fin.sum() > 10 and (~fin & ~g).sum() > 0  # reachable cells, and some cut off
+    np.testing.assert_allclose(got[fin], want[fin], rtol=1e-5)
+    # With octile move costs the weighted sweeps are the plain distance field, bit for bit.
+    steps = np.array([math.hypot(*m) for m in jaxabc.gridsearch.MOVES], np.float32)
+    octile = np.broadcast_to(steps[:, None, None], (8, H, W))
+    np.testing.assert_array_equal(np.asarray(_field(g, (3, 4), octile)),
+                                  np.asarray(jaxabc.gridsearch.distance_field(g, (3, 4))))
+
+
+def test_unsailable_moves_are_no_moves():
+    """In a uniform current of 1.2 x the vehicle's speed flowing east, no move with a west,
+    north or south heading can be sailed (no headway, or a crab angle beyond 60 deg); east,
+    north-east and south-east can. So only cells west of the goal, within the cone of those
+    moves, reach it, and every route moves one column east per step."""
+    g = np.zeros((H, W), bool)
+    scene = jaxabc.Scene.from_grid(g, (0.5, 6.5), (5.5, 3.5),
+                                   current=currents.uniform("E", 1.2))
+    d = np.asarray(_field(g, (3, 5), _costs(scene)))
+    rr, cc = np.mgrid[:H, :W]
+    reach = ((cc < 5) & (np.abs(rr - 3) <= 5 - cc)) | ((rr == 3) & (cc == 5))
+    np.testing.assert_array_equal(np.isfinite(d), reach)
+    pts, length, ok, to_go = _fast_route_jit(scene)  # from row 0, col 0
+    steps = np.diff(np.asarray(pts), axis=0)
+    moving = np.abs(steps).sum(1) > 0
+    assert bool(ok) and moving.sum() == 5 and np.all(steps[moving, 0] == 1.0)
+    assert float(length) == pytest.approx(2 + 3 * math.sqrt(2), rel=1e-6)
+    assert float(to_go[0]) == pytest.approx(float(d[0, 0]), rel=1e-6) and float(to_go[-1]) == 0
+
+
+def test_weighted_route_vmaps():
+    """The current-aware seed search is vmappable: a batch gives each scene's own route."""
+    g = np.zeros((H, W), bool)
+    scenes = jaxabc.stack_scenes([
+        jaxabc.Scene.from_grid(g, (0.5, 0.5), (6.5, 6.5), current=currents.uniform(d, 0.5))
+        for d in ("N", "E", "SW")])
+    batched = jax.jit(jax.vmap(_fast_route))(scenes)
+    for b in range(3):
+        alone = _fast_route_jit(jax.tree_util.tree_map(lambda x, b=b: x[b], scenes))
+        for x, y in zip(alone, batched, strict=True):
+            np.testing.assert_array_equal(np.asarray(y[b]), np.asarray(x))
+    # The diagonal, at ground speed c/sqrt(2) + sqrt(1 - c^2/2) with a quartering current,
+    # 1 - 0.5 against it (by hand).
+    to_go = np.asarray(batched[3][:, 0])
+    q = 0.5 / math.sqrt(2)
+    np.testing.assert_allclose(to_go, 6 * math.sqrt(2) / np.array(
+        [q + math.sqrt(1 - q * q)] * 2 + [0.5]), rtol=1e-5)
+
+
+def test_time_objective_rides_the_river(small_cfg, key):
+    """A river band flows east 0.5-6.5 cells north of the start-goal line of an empty map:
+    objective="time" starts from the fastest lattice route and sails faster than the
+    shortest path (the straight line), both sailed by the independent integrator of
+    tests/reference.py. (The config is test_iabc's time config: one compilation.)"""
+    river = currents.shear(0.7, direction="E", centre=11.0, half_width=3.0)
+    g = np.zeros((20, 20), bool)
+    cfg = small_cfg.replace(variant="iabc", objective="time")
+    for a, z in [((1.5, 7.5), (18.5, 7.5)), ((1.5, 9.0), (18.5, 6.0))]:
+        scene = jaxabc.Scene.from_grid(g, a, z, current=river)
+        fast = jax.device_get(jaxabc.solve(scene, key=key, config=cfg))
+        assert bool(fast.feasible)
+        t_line = ref.sail(np.array([a, z]), scene.current, 1.0)[0]
+        t_fast = ref.sail(fast.path, scene.current, 1.0)[0]
+        assert t_fast < 0.85 * t_line, (a, t_fast, t_line)
+        assert float(fast.travel_time) == pytest.approx(t_fast, rel=1e-3)
+        # The seed route leaves the straight line: not shorter than the shortest grid route
+        # (for the level line, clearly longer).
+        octile = ref.octile_dijkstra(g, ref.xy_to_cell(g.shape, *a), ref.xy_to_cell(g.shape, *z))
+        assert float(fast.grid_length) >= octile - 1e-4
+        assert a[1] != z[1] or float(fast.grid_length) > octile + 1
