@@ -69,6 +69,7 @@ def scenes():
     ]
 
 
+TUNING_SEEDS = range(6)  # the river/gyre scenes looked at while developing
 RIVER_SHAPE = (24, 48)
 GYRE_SHAPE = (32, 32)
 LAMB_OSEEN_PEAK = 0.10157  # peak tangential speed of a Lamb-Oseen vortex, in G / rc
@@ -87,15 +88,15 @@ def river_scene(seed):
     y0 = rng.uniform(8.0, 16.0)
     start = (rng.uniform(1.5, 3.5), y0 + rng.uniform(-1.0, 1.0))
     goal = (w - rng.uniform(1.5, 3.5), y0 + rng.uniform(-1.0, 1.0))
-    speed = rng.uniform(0.5, 0.75)
+    speed = rng.uniform(0.15, 0.7)
     downstream = rng.random() < 0.6
-    if downstream:  # a band off the line, flowing the way the vehicle goes
+    if downstream:  # a band beside the line, flowing the way the vehicle goes
         half = rng.uniform(2.5, 4.0)
-        centre = y0 + rng.choice([-1, 1]) * rng.uniform(half + 0.5, half + 3.0)
+        centre = y0 + rng.choice([-1, 1]) * rng.uniform(half, half + 4.0)
         direction = "E"
     else:  # the line is in the band, flowing against the vehicle
         half = rng.uniform(3.0, 5.0)
-        centre = y0 + rng.uniform(-1.0, 1.0)
+        centre = y0 + rng.choice([-1, 1]) * rng.uniform(0.0, half)
         direction = "W"
     if rng.random() < 0.5:  # sail west instead
         start, goal = goal, start
@@ -125,7 +126,7 @@ def gyre_scene(seed):
     x, y = cols + 0.5, h - rows - 0.5
     grid = (np.abs(x - cx) <= a) & (np.abs(y - cy) <= a)
     rc = a + rng.uniform(1.0, 3.0)
-    vmax = rng.uniform(0.5, 0.75)
+    vmax = rng.uniform(0.15, 0.7)
     ccw = rng.random() < 0.5
     g_circ = (1 if ccw else -1) * vmax * rc / LAMB_OSEEN_PEAK
     # West to east past the island, a little to the side where the gyre runs against the
@@ -259,8 +260,9 @@ def objectives(seeds):
 
 
 def fast_part(seeds):
+    held = "held out" if not set(seeds) & set(TUNING_SEEDS) else "NOT held out"
     print("**Where the fastest route is not the shortest** (generated river and gyre scenes, "
-          f"seeds {seeds[0]}..{seeds[-1]}, held out: the seed search and the generator were "
+          f"seeds {', '.join(map(str, seeds))}, {held}: the seed search and the generator were "
           "developed on seeds 0-5). `Config()` (length) against `Config(objective=\"time\")`, "
           "one key per scene, solve_batch with waypoints=\"auto\"; every time integrated by "
           "tests/reference.py (NumPy, ds = 0.01). Reference: the fastest route on a half-cell "
@@ -283,8 +285,16 @@ def fast_part(seeds):
               f"time / optimum median {np.median(ratio):.3f}, max {ratio.max():.3f} "
               f"(<= 1.02: {int((ratio <= 1.02).sum())}/{len(part)}); time saved against the "
               f"length objective median {100 * np.median(saved):.1f} %, min "
-              f"{100 * saved.min():.1f} % (>= 3 %: {int((saved >= 0.03).sum())}/{len(part)}); "
-              f"the optimum saves min {100 * room.min():.1f} %")
+              f"{100 * saved.min():.1f} %; where the optimum saves >= 3 % "
+              f"({int((room >= 0.03).sum())} scenes) the time objective saves >= 3 % in "
+              f"{int(((saved >= 0.03) & (room >= 0.03)).sum())}; elsewhere it saves "
+              f"{_range(saved[room < 0.03])} (the optimum {_range(room[room < 0.03])})")
+
+
+def _range(x):
+    if not x.size:
+        return "-"
+    return f"{100 * x.min():.1f} .. {100 * x.max():.1f} %"
 
 
 if __name__ == "__main__":
