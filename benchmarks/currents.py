@@ -13,9 +13,9 @@ the script says so if one does not.
 
 The second part, **where the fastest route is not the shortest**, plans generated river and
 gyre scenes (``river_scene``, ``gyre_scene``; seeds ``--seeds-fast``, default the held-out
-100-111; seeds 0-5 were used to develop the seed search and the generator) with ``Config()``
-and ``Config(objective="time")``, one key per scene (``solve_batch``, ``waypoints="auto"``),
-and compares both with an independent fine-lattice time optimum
+200-211; seeds 0-5 and 100-111 were used to develop the seed search and the generator) with
+``Config()`` and ``Config(objective="time")``, one key per scene (``solve_batch``,
+``waypoints="auto"``), and compares both with an independent fine-lattice time optimum
 (``tests/reference.py: time_optimal_lattice``: scipy Dijkstra on a half-cell lattice with 32
 headings, the same heading-corrected motion model, crab limit and margin). All times are
 integrated by ``tests/reference.py: sail``.
@@ -69,7 +69,8 @@ def scenes():
     ]
 
 
-TUNING_SEEDS = range(6)  # the river/gyre scenes looked at while developing
+# The river/gyre scenes looked at while developing (100-111 led to the 16-move seed search).
+TUNING_SEEDS = (*range(6), *range(100, 112))
 RIVER_SHAPE = (24, 48)
 GYRE_SHAPE = (32, 32)
 LAMB_OSEEN_PEAK = 0.10157  # peak tangential speed of a Lamb-Oseen vortex, in G / rc
@@ -188,9 +189,9 @@ def fast_routes(seeds, repeats_key=0):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=3, help="planning seeds per scene and config")
-    ap.add_argument("--seeds-fast", default="100:112",
-                    help="scene seeds of the river/gyre part, 'a:b' or 'a,b,c' (0-5 were "
-                         "used for tuning)")
+    ap.add_argument("--seeds-fast", default="200:212",
+                    help="scene seeds of the river/gyre part, 'a:b' or 'a,b,c' (0-5 and "
+                         "100-111 were used for tuning)")
     ap.add_argument("--only", choices=("objectives", "fast"), default=None,
                     help="run one part only")
     args = ap.parse_args()
@@ -263,8 +264,9 @@ def fast_part(seeds):
     held = "held out" if not set(seeds) & set(TUNING_SEEDS) else "NOT held out"
     print("**Where the fastest route is not the shortest** (generated river and gyre scenes, "
           f"seeds {', '.join(map(str, seeds))}, {held}: the seed search and the generator were "
-          "developed on seeds 0-5). `Config()` (length) against `Config(objective=\"time\")`, "
-          "one key per scene, solve_batch with waypoints=\"auto\"; every time integrated by "
+          "developed on seeds 0-5 and 100-111). `Config()` (length) against "
+          "`Config(objective=\"time\")`, one key per scene, solve_batch with "
+          "waypoints=\"auto\"; every time integrated by "
           "tests/reference.py (NumPy, ds = 0.01). Reference: the fastest route on a half-cell "
           "lattice with 32 headings (scipy Dijkstra, same motion model, crab limit and "
           "margin; an upper bound on the optimum, so a ratio may be below 1).")

@@ -480,9 +480,11 @@ def stretch_cost(a, b, scene, objective: str = "time", *, max_crab=math.pi / 3,
     return jnp.where(ok, cost, jnp.inf)
 
 
-def move_costs(scene, objective: str = "time", *, max_crab=math.pi / 3, samples: int = 4):
-    """``(8, H, W)`` cost of each 8-neighbour move between cell centres, in the order of
-    :data:`jaxabc.gridsearch.MOVES`, by :func:`stretch_cost` (``inf``: the move cannot be
+def move_costs(scene, objective: str = "time", *, max_crab=math.pi / 3, samples: int = 4,
+               neighbours: int = 8):
+    """``(N, H, W)`` cost of each move between cell centres, in the order of
+    :data:`jaxabc.gridsearch.MOVES` (``neighbours=8``) or :data:`jaxabc.gridsearch.MOVES16`
+    (16: with the knight moves), by :func:`stretch_cost` (``inf``: the move cannot be
     sailed). Blocked cells and corner cutting are the grid search's business, not this.
 
     Examples:
@@ -493,12 +495,14 @@ def move_costs(scene, objective: str = "time", *, max_crab=math.pi / 3, samples:
       >>> [round(float(x), 3) for x in c[:, 1, 1]]
       [inf, inf, 20.0, 0.513, 20.488, 1.001, 20.488, 1.001]
     """
-    from jaxabc.gridsearch import MOVES  # local import: gridsearch does not know currents
+    from jaxabc.gridsearch import MOVES16  # local import: gridsearch does not know currents
 
+    if neighbours not in (8, 16):
+        raise ValueError(f"neighbours: 8 or 16, got {neighbours!r}")
     h, w = scene.grid.shape[-2:]
     rows, cols = jnp.meshgrid(jnp.arange(h), jnp.arange(w), indexing="ij")
     a = jnp.stack([cols + 0.5, h - rows - 0.5], -1).astype(jnp.float32)  # (H, W, 2) centres
-    step = jnp.array([(dc, -dr) for dr, dc in MOVES], jnp.float32)  # world (dx, dy)
+    step = jnp.array([(dc, -dr) for dr, dc in MOVES16[:neighbours]], jnp.float32)  # (dx, dy)
     b = a[None] + step[:, None, None]
     return stretch_cost(jnp.broadcast_to(a, b.shape), b, scene, objective,
                         max_crab=max_crab, samples=samples)

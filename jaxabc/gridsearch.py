@@ -279,6 +279,46 @@ def string_pull(route, is_clear, num_points: int, *, window: int = 16, samples: 
 # --- Weighted moves (travel time or energy under a current) ----------------------------------
 
 MOVES = _MOVES  # (dr, dc) of the 8 moves, the order of a ``(8, H, W)`` move-cost array
+# 16 moves: the 8, then the knight moves (one row and two columns, two rows and one column),
+# the order of a ``(16, H, W)`` move-cost array.
+MOVES16 = _MOVES + ((-1, -2), (-1, 2), (1, -2), (1, 2), (-2, -1), (-2, 1), (2, -1), (2, 1))
+# Indices into MOVES16 of each sweep orientation's moves: to the row (column) that the sweep
+# relaxes from, lateral offsets 0, -1, +1, -2, +2.
+_SWEEP16 = ((0, 4, 5, 8, 9), (1, 6, 7, 10, 11), (2, 4, 6, 12, 14), (3, 5, 7, 13, 15))
+
+
+def _move_ok16(free):
+    """``(16, H, W)``: the 8 moves of :func:`_move_ok`, then the knight moves, allowed when
+    the four cells that the move's segment passes through are free."""
+    h, w = free.shape
+    fp = jnp.pad(free, 2, constant_values=False)
+
+    def at(dr, dc):
+        return fp[2 + dr:2 + dr + h, 2 + dc:2 + dc + w]
+
+    oks = [_move_ok(free)]
+    for dr, dc in MOVES16[8:]:
+        sr, sc = (dr > 0) - (dr < 0), (dc > 0) - (dc < 0)
+        mid = (at(0, sc) & at(dr, sc)) if abs(dc) == 2 else (at(sr, 0) & at(sr, dc))
+        oks.append((free & at(dr, dc) & mid)[None])
+    return jnp.concatenate(oks, 0)
+
+
+def _sweep_down5(d, costs):
+    """:func:`_sweep_down` with lateral offsets up to 2 (the knight moves)."""
+    cv, c1, c2, c3, c4 = costs
+    w = d.shape[1]
+
+    def body(prev, x):  # prev: the row above, padded with two inf on both sides
+        row, a, b, c, e, f = x
+        new = jnp.minimum(jnp.minimum(jnp.minimum(row, prev[2:-2] + a),
+                                      jnp.minimum(prev[1:-3] + b, prev[3:-1] + c)),
+                          jnp.minimum(prev[:-4] + e, prev[4:] + f))
+        return jnp.pad(new, 2, constant_values=jnp.inf), new
+
+    _, out = jax.lax.scan(body, jnp.full((w + 4,), jnp.inf, d.dtype),
+                          (d, cv, c1, c2, c3, c4))
+    return out
 
 
 def _oriented(cost):
@@ -291,6 +331,14 @@ def _oriented(cost):
     east = (w.T, nw.T, sw.T)
     west = (e.T[::-1], ne.T[::-1], se.T[::-1])
     return down, up, east, west
+
+
+def _check_moves(move_cost) -> int:
+    n = move_cost.shape[0]
+    if n not in (8, 16):
+        raise ValueError(f"move_cost: expected (8, H, W) or (16, H, W) move costs (MOVES or "
+                         f"MOVES16), got shape {move_cost.shape}")
+    return n
 
 
 def weighted_distance_field(grid, goal_rc, move_cost):
@@ -306,7 +354,9 @@ def weighted_distance_field(grid, goal_rc, move_cost):
     Args:
       grid: ``(H, W)`` bool, True = blocked.
       goal_rc: ``(row, col)`` of the goal cell.
-      move_cost: ``(8, H, W)`` float32, non-negative (``inf``: not a move).
+      move_cost: ``(8, H, W)`` float32, non-negative (``inf``: not a move); or ``(16, H, W)``
+        for the 16 moves of :data:`MOVES16` (the knight moves allowed when the four cells
+        that their segment passes through are free).
 
     Returns:
       ``(H, W)`` float32 route costs to the goal (``inf`` where unreachable or blocked).
@@ -323,16 +373,26 @@ def weighted_distance_field(grid, goal_rc, move_cost):
     grid = jnp.asarray(grid, bool)
     h, w = grid.shape
     free = ~grid
-    cost = jnp.where(_move_ok(free), jnp.asarray(move_cost, jnp.float32), jnp.inf)
+    n = _check_moves(move_cost)
+    ok = _move_ok(free) if n == 8 else _move_ok16(free)
+    cost = jnp.where(ok, jnp.asarray(move_cost, jnp.float32), jnp.inf)
     d0 = jnp.full((h, w), jnp.inf, jnp.float32).at[goal_rc].set(0.0)
     d0 = jnp.where(free, d0, jnp.inf)
-    down, up, east, west = _oriented(cost)
+    if n == 8:
+        down, up, east, west = _oriented(cost)
+        sweep = _sweep_down
+    else:
+        down, up, east, west = (tuple(cost[i] for i in idx) for idx in _SWEEP16)
+        up = tuple(x[::-1] for x in up)
+        east = tuple(x.T for x in east)
+        west = tuple(x.T[::-1] for x in west)
+        sweep = _sweep_down5
 
     def one_pass(d):
-        d = _sweep_down(d, down)
-        d = _sweep_down(d[::-1], up)[::-1]
-        t = _sweep_down(d.T, east)
-        t = _sweep_down(t[::-1], west)[::-1]
+        d = sweep(d, down)
+        d = sweep(d[::-1], up)[::-1]
+        t = sweep(d.T, east)
+        t = sweep(t[::-1], west)[::-1]
         return t.T
 
     def body(c):
@@ -352,7 +412,8 @@ def weighted_route(grid, start, goal, max_steps: int, move_cost):
       grid: ``(H, W)`` bool.
       start, goal: ``(2,)`` world points.
       max_steps: length of the returned route (static).
-      move_cost: ``(8, H, W)`` float32 (order :data:`MOVES`; ``inf``: not a move).
+      move_cost: ``(8, H, W)`` or ``(16, H, W)`` float32 (order :data:`MOVES` or
+        :data:`MOVES16`; ``inf``: not a move).
 
     Returns:
       ``(points (max_steps + 1, 2), length, reachable, to_go (max_steps + 1,))``: the route
@@ -373,18 +434,22 @@ def weighted_route(grid, start, goal, max_steps: int, move_cost):
     h, w = grid.shape
     goal_rc = _cell_of(goal, h, w)
     free = ~jnp.asarray(grid, bool)
-    cost = jnp.where(_move_ok(free), jnp.asarray(move_cost, jnp.float32), jnp.inf)
+    n = _check_moves(move_cost)
+    ok = _move_ok(free) if n == 8 else _move_ok16(free)
+    cost = jnp.where(ok, jnp.asarray(move_cost, jnp.float32), jnp.inf)
     d = weighted_distance_field(grid, goal_rc, cost)
-    steps = jnp.array([math.hypot(dr, dc) for dr, dc in _MOVES], jnp.float32)
-    moves = jnp.array(_MOVES, jnp.int32)
-    dp = jnp.pad(d, 1, constant_values=jnp.inf)
+    table = MOVES16[:n]
+    steps = jnp.array([math.hypot(dr, dc) for dr, dc in table], jnp.float32)
+    moves = jnp.array(table, jnp.int32)
+    pad = 1 if n == 8 else 2
+    dp = jnp.pad(d, pad, constant_values=jnp.inf)
     start_rc = jnp.stack(_cell_of(start, h, w))
     reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
 
     def body(carry, _):
         rc, length = carry
         r, c = rc[0], rc[1]
-        nb = dp[1 + r + moves[:, 0], 1 + c + moves[:, 1]]
+        nb = dp[pad + r + moves[:, 0], pad + c + moves[:, 1]]
         val = nb + cost[:, r, c]
         m = jnp.argmin(val)
         at_goal = (r == goal_rc[0]) & (c == goal_rc[1])

@@ -34,6 +34,8 @@ WAYPOINT_SIZES = (8, 12, 16, 24, 32, 48, 64, 96, 128)
 # checked at 4 points per window step.
 SEED_WINDOW = 16
 AUTO_SEED_WINDOW = 64
+# Moves of the current-aware seed search (objective "time"/"energy"): 8 or 16.
+SEED_NEIGHBOURS = 16
 
 
 _COST = CostParams()
@@ -144,7 +146,8 @@ class Config:
         (:mod:`jaxabc.cost`).
       init: ``"grid"`` (default: sources scattered around a shortest 8-connected grid route;
         for ``objective="time"``/``"energy"`` in a current, around the fastest (cheapest)
-        one, each move weighted by its time or energy and unsailable moves left out),
+        16-move lattice route, each move weighted by its time or energy and unsailable
+        moves left out),
         ``"uniform"`` (the paper's Eq. 2) or ``"line"`` (around the straight start-goal line).
       init_noise: standard deviation (cells) of the largest scatter around the initial route
         (unused by ``init="uniform"`` under ``variant="abc"``).
@@ -398,7 +401,9 @@ def _seed_route(scene: Scene, mode: str, max_crab):
     h, w = scene.shape
     if mode == "length":
         return gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
-    cost = currents.move_costs(scene, mode, max_crab=max_crab)
+    # 16 moves: with only 8 headings a gentle detour to a current costs up to 8 % too much
+    # length and is missed; the knight moves bring that down to under 3 %.
+    cost = currents.move_costs(scene, mode, max_crab=max_crab, neighbours=SEED_NEIGHBOURS)
     return gridsearch.weighted_route(scene.grid, scene.start, scene.goal, h * w, cost)
 
 

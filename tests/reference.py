@@ -717,10 +717,24 @@ def _sail_pieces(a, b, field, speed, max_crab, pieces):
     return float(np.sum(length / pieces / s))
 
 
-def current_lattice_times(grid, goal_rc, field, speed, max_crab=math.pi / 3, pieces=4):
+def _segment_cells_free(grid, a, b, n=101):
+    """Whether the cells under ``n`` points spread along ``a -> b`` are all free."""
+    h, w = grid.shape
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    p = np.asarray(a) + t * (np.asarray(b) - np.asarray(a))
+    c = np.floor(p[:, 0]).astype(int)
+    r = h - 1 - np.floor(p[:, 1]).astype(int)
+    inside = (0 <= r) & (r < h) & (0 <= c) & (c < w)
+    return bool(inside.all() and not grid[r, c].any())
+
+
+def current_lattice_times(grid, goal_rc, field, speed, max_crab=math.pi / 3, pieces=4,
+                          neighbours=8):
     """Fastest 8-connected route time from every cell centre to ``goal_rc`` in a current.
 
-    Moves as :func:`octile_distances` (no corner cutting); each move between cell centres
+    Moves as :func:`octile_distances` (no corner cutting); with ``neighbours=16`` also the
+    knight moves (one row and two columns, or two rows and one column), allowed when every
+    cell under their segment is free (sampled). Each move between cell centres
     takes the time of :func:`_sail_pieces` (``pieces`` midpoint samples, bilinear current),
     and a move that cannot be sailed is no move. Moves are directed (with or against the
     current), so the Dijkstra runs from the goal over reversed moves.
@@ -735,6 +749,9 @@ def current_lattice_times(grid, goal_rc, field, speed, max_crab=math.pi / 3, pie
     if grid[goal]:
         return dist
     moves = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
+    if neighbours == 16:
+        moves += [(dr, dc) for dr in (-2, -1, 1, 2) for dc in (-2, -1, 1, 2)
+                  if abs(dr) != abs(dc)]
     dist[goal] = 0.0
     heap = [(0.0, goal)]
     while heap:
@@ -745,7 +762,11 @@ def current_lattice_times(grid, goal_rc, field, speed, max_crab=math.pi / 3, pie
             pr, pc = r - dr, c - dc
             if not (0 <= pr < h and 0 <= pc < w) or grid[pr, pc]:
                 continue
-            if dr and dc and (grid[pr + dr, pc] or grid[pr, pc + dc]):
+            if abs(dr) + abs(dc) == 3:
+                if not _segment_cells_free(grid, cell_centre(grid.shape, pr, pc),
+                                           cell_centre(grid.shape, r, c)):
+                    continue
+            elif dr and dc and (grid[pr + dr, pc] or grid[pr, pc + dc]):
                 continue
             t = _sail_pieces(cell_centre(grid.shape, pr, pc), cell_centre(grid.shape, r, c),
                              field, speed, max_crab, pieces)

@@ -468,7 +468,7 @@ def test_scene_rejects_bad_usv_speed(speed):
 # --------------------------------------------------------------------------------------------
 
 
-_costs = jax.jit(currents.move_costs)
+_costs = jax.jit(currents.move_costs, static_argnames="neighbours")
 _field = jax.jit(jaxabc.gridsearch.weighted_distance_field)
 
 
@@ -499,6 +499,13 @@ def test_weighted_field_matches_independent_dijkstra():
     fin = np.isfinite(want)
     assert fin.sum() > 10 and (~fin & ~g).sum() > 0  # reachable cells, and some cut off
     np.testing.assert_allclose(got[fin], want[fin], rtol=1e-5)
+    # With the knight moves too (16 neighbours): again the separate Dijkstra, and faster.
+    want16 = ref.current_lattice_times(g, (3, 4), cur, 1.0, pieces=4, neighbours=16)
+    got16 = np.asarray(_field(g, (3, 4), _costs(scene, neighbours=16)), np.float64)
+    np.testing.assert_array_equal(np.isinf(got16), np.isinf(want16))
+    fin = np.isfinite(want16)
+    np.testing.assert_allclose(got16[fin], want16[fin], rtol=1e-5)
+    assert np.all(want16 <= want + 1e-9) and np.any(want16[fin] < want[fin] - 1e-3)
     # With octile move costs the weighted sweeps are the plain distance field, bit for bit.
     steps = np.array([math.hypot(*m) for m in jaxabc.gridsearch.MOVES], np.float32)
     octile = np.broadcast_to(steps[:, None, None], (8, H, W))
