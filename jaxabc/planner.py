@@ -36,6 +36,16 @@ SEED_WINDOW = 16
 AUTO_SEED_WINDOW = 64
 # Moves of the current-aware seed search (objective "time"/"energy"): 8 or 16.
 SEED_NEIGHBOURS = 16
+# Anchor indices that waypoints="auto" sizing keeps per scene, so that the solve reuses its
+# line-of-sight walk instead of repeating it (a larger K walks again).
+SEED_ANCHORS = 512
+# Rounds of gridsearch.tighten on the pulled seed: its anchors slide off the route's cell
+# centres towards the obstacle corners, so the colony starts near the taut path.
+SEED_TIGHTEN_ROUNDS = 3
+# waypoints_for: routes needing more anchors than this get half as many again as headroom
+# (a quarter below). Tuned on the 8 longest room-64-64-8 and maze-128-128-10 scenarios:
+# with a quarter, room's K = 32 gave 1.034x the any-angle optimum, with half, K = 48, 1.025x.
+HEADROOM_HALF_FROM = 12
 
 
 _COST = CostParams()
@@ -133,6 +143,9 @@ class Config:
         cannot depend on traced scenes: size the config first with :func:`size_config`.
       seed_window: route steps that one seed chord may span (string pulling of the grid
         route); ``None``: 16 for an integer ``waypoints``, 64 for ``"auto"``.
+      seed_tighten: rounds of :func:`jaxabc.gridsearch.tighten` on the string-pulled seed
+        (its anchors slide towards the obstacle corners); ``None``: 0 for an integer
+        ``waypoints`` (the seed as before), :data:`SEED_TIGHTEN_ROUNDS` for ``"auto"``.
       iterations: ABC cycles.
       limit: trials before a source is abandoned to a scout; ``None`` = ``S * 2K / 2``.
       smooth: ``"bspline"`` (collision-safe uniform B-spline, the paper's Advanced_sprcv),
@@ -198,6 +211,7 @@ class Config:
     polish_rate: float = _P.polish_rate
     polish_samples: int = 64
     seed_window: int | None = None
+    seed_tighten: int | None = None
 
     def __post_init__(self):
         def setf(name, v):  # frozen: normalise numpy scalars to Python numbers (hash, repr)
@@ -218,6 +232,8 @@ class Config:
                              f"{self.waypoints!r}")
         if self.seed_window is not None:
             pos_int("seed_window", 1, 4096)
+        if self.seed_tighten is not None:
+            pos_int("seed_tighten", 0, 64)
         for name, lo, hi in _INT_FIELDS:
             if name == "waypoints" and self.waypoints == "auto":
                 continue
@@ -319,6 +335,13 @@ class Config:
         if self.seed_window is not None:
             return self.seed_window
         return AUTO_SEED_WINDOW if self.auto else SEED_WINDOW
+
+    @property
+    def tighten_rounds(self) -> int:
+        """Rounds of seed tightening (``seed_tighten`` resolved)."""
+        if self.seed_tighten is not None:
+            return self.seed_tighten
+        return SEED_TIGHTEN_ROUNDS if self.auto else 0
 
     def replace(self, **kwargs) -> Config:
         return dataclasses.replace(self, **kwargs)
@@ -425,7 +448,7 @@ def _seed_chord_ok(scene: Scene, route, mode: str, max_crab, window: int):
 
 
 def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, route=None,
-                     still: bool = False):
+                     anchors=None, still: bool = False):
     s, k = cfg.num_sources, cfg.waypoints
     if cfg.init == "uniform":
         u = jax.random.uniform(key, (s, 2 * k))
@@ -441,7 +464,12 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
         route, glen, ok = route[:3]
         is_clear = _seed_is_clear(scene, p.penalty_buffer)
         pulled = gridsearch.string_pull(route, is_clear, k, window=win, samples=4 * win,
-                                        chord_ok=chord_ok)
+                                        chord_ok=chord_ok, anchors=anchors)
+        if mode == "length":
+            # Tightening pulls the anchors towards the shortest path: a fast seed in a
+            # current keeps them on its route.
+            poly = jnp.concatenate([scene.start[None], pulled, scene.goal[None]], 0)
+            pulled = gridsearch.tighten(poly, is_clear, rounds=cfg.tighten_rounds)[1:-1]
         base = jnp.where(ok, pulled, line)
         glen = jnp.where(ok, glen, jnp.inf)
     else:
@@ -472,14 +500,14 @@ def _certified(clear, margin):
 
 
 def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
-           route=None) -> Result:
+           route=None, anchors=None) -> Result:
     h, w = scene.shape
     k = cfg.waypoints
     lo = jnp.tile(jnp.stack([scene.margin, scene.margin]), k)
     hi = jnp.tile(jnp.stack([w - scene.margin, h - scene.margin]), k)
     objective = _path_objective(scene, cfg, p, still)
     k_init, k_run = jax.random.split(key)
-    x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi, route, still)
+    x0, glen, seed = _initial_sources(k_init, scene, cfg, p, lo, hi, route, anchors, still)
     sampler = None
     if cfg.improved:
         # iabc scouts search around the best source instead of the whole box.
@@ -547,14 +575,18 @@ _solve_jit = jax.jit(_solve, static_argnums=(3, 4))
 
 def waypoints_for(anchors: int) -> int:
     """``K`` for a seed route that needs ``anchors`` line-of-sight anchors: the anchors plus
-    headroom for the colony (a quarter more, at least 2), rounded up to
-    :data:`WAYPOINT_SIZES` (beyond the largest, to a multiple of it).
+    headroom for the colony, rounded up to :data:`WAYPOINT_SIZES` (beyond the largest, to a
+    multiple of it). The headroom is a quarter more (at least 2) up to
+    :data:`HEADROOM_HALF_FROM` anchors and half as many again beyond: long winding routes
+    (room and maze maps) come out shorter with the extra freedom, while short routes keep
+    their small ``K``.
 
     Examples:
-      >>> [waypoints_for(a) for a in (0, 5, 6, 13, 24, 30, 100, 200)]
-      [8, 8, 8, 24, 32, 48, 128, 256]
+      >>> [waypoints_for(a) for a in (0, 5, 6, 12, 13, 16, 24, 30, 100, 200)]
+      [8, 8, 8, 16, 24, 24, 48, 48, 256, 384]
     """
-    need = int(anchors) + max(2, -(-int(anchors) // 4))
+    a = int(anchors)
+    need = a + (max(2, -(-a // 4)) if a <= HEADROOM_HALF_FROM else -(-a // 2))
     for size in WAYPOINT_SIZES:
         if need <= size:
             return size
@@ -564,21 +596,22 @@ def waypoints_for(anchors: int) -> int:
 
 def _route_and_anchors(scene: Scene, buffer, window: int, mode: str = "length",
                        max_crab=_P.max_crab):
-    """The seed's grid route and the anchors its string pulling needs (jitted below);
-    ``mode``: :func:`_seed_mode`."""
+    """The seed's grid route, the anchors its string pulling needs and their route indices
+    (:data:`SEED_ANCHORS` of them; jitted below); ``mode``: :func:`_seed_mode`."""
     route = _seed_route(scene, mode, max_crab)
-    need = gridsearch.anchors_needed(route[0], _seed_is_clear(scene, buffer), window=window,
-                                     samples=4 * window,
-                                     chord_ok=_seed_chord_ok(scene, route, mode, max_crab,
-                                                             window))
-    return route, jnp.where(route[2], need, 0)
+    idx, steps = gridsearch.anchor_indices(
+        route[0], _seed_is_clear(scene, buffer), window=window, samples=4 * window,
+        max_anchors=SEED_ANCHORS, chord_ok=_seed_chord_ok(scene, route, mode, max_crab, window))
+    need = jnp.maximum(steps - 1, 0)  # the last anchor is the goal
+    return (route, idx), jnp.where(route[2], need, 0)
 
 
 _route_and_anchors_jit = jax.jit(_route_and_anchors, static_argnums=(2, 3))
 
 
 def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
-    """``(config with integer K, seed routes or None)`` for a concrete scene or batch.
+    """``(config with integer K, (seed routes, anchor indices) or None)`` for a concrete
+    scene or batch.
 
     The anchors are counted with the config's own ``penalty_buffer`` (params passed to solve
     may be traced); the routes do not depend on it."""
@@ -586,7 +619,8 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
         return config, None
     if config.init != "grid":
         # No grid route to measure: the straight line needs no anchors.
-        return config.replace(waypoints=WAYPOINT_SIZES[0], seed_window=config.window), None
+        return config.replace(waypoints=WAYPOINT_SIZES[0], seed_window=config.window,
+                              seed_tighten=config.tighten_rounds), None
     if batching.is_traced(scenes):
         raise ValueError(
             "config: waypoints='auto' sizes K from the scene before compiling, which is not "
@@ -606,7 +640,8 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
     else:
         route, need = _route_and_anchors_jit(scenes, buffer, config.window, mode, crab)
     k = waypoints_for(int(jnp.max(need)))
-    return config.replace(waypoints=k, seed_window=config.window), route
+    return config.replace(waypoints=k, seed_window=config.window,
+                          seed_tighten=config.tighten_rounds), route
 
 
 def size_config(scenes: Scene, config: Config | None = None) -> Config:
@@ -621,7 +656,8 @@ def size_config(scenes: Scene, config: Config | None = None) -> Config:
       config: a :class:`Config`; default ``Config()``.
 
     Returns:
-      A :class:`Config` with integer ``waypoints`` (and the seed window it was sized with).
+      A :class:`Config` with integer ``waypoints`` (and the seed window and tightening it was
+      sized with).
 
     Examples:
       >>> import jax, jaxabc
@@ -636,6 +672,19 @@ def size_config(scenes: Scene, config: Config | None = None) -> Config:
     _check_scene(scenes)
     config = _check_config(config)
     return _size(scenes, config)[0]
+
+
+def _seed_args(seed, params, config: Config):
+    """``(route, anchors)`` for the solve from :func:`_size`'s seed: the anchors were found
+    with the config's ``penalty_buffer``, so they are reused only when the solve's is the
+    same (concrete) number; otherwise the solve pulls the route again."""
+    if seed is None:
+        return None, None
+    route, anchors = seed
+    buf = params.penalty_buffer
+    if batching.is_traced(buf) or float(buf) != float(config.penalty_buffer):
+        anchors = None
+    return route, anchors
 
 
 def _still_water(scene: Scene) -> bool:
@@ -742,10 +791,12 @@ def solve(scene: Scene, *, key=None, config: Config | None = None,
         raise ValueError(f"scene: expected one scene with a (H, W) grid, got grid shape "
                          f"{scene.grid.shape}; use jax.vmap or solve_batch for batches")
     config = _check_config(config)
-    config, route = _size(scene, config)
+    config, seed = _size(scene, config)
     params = _check_params(params, config)
     key = jax.random.key(0) if key is None else _check_key(key)
-    return _solve_jit(scene, key, params, config.structure, _still_water(scene), route)
+    route, anchors = _seed_args(seed, params, config)
+    return _solve_jit(scene, key, params, config.structure, _still_water(scene), route,
+                      anchors)
 
 
 def _solve_batch(scenes, keys, params, config, still=False):
@@ -753,10 +804,14 @@ def _solve_batch(scenes, keys, params, config, still=False):
 
 
 def _solve_batch_routed(batch, keys, params, config, still=False):
-    """``_solve_batch`` with the seed routes that ``waypoints="auto"`` sizing computed."""
-    scenes, routes = batch
-    return jax.vmap(lambda s, r, k: _solve(s, k, params, config, still, r))(scenes, routes,
-                                                                            keys)
+    """``_solve_batch`` with the seed routes that ``waypoints="auto"`` sizing computed (and
+    their anchors, or ``None``)."""
+    scenes, routes, anchors = batch
+    if anchors is None:
+        return jax.vmap(lambda s, r, k: _solve(s, k, params, config, still, r))(
+            scenes, routes, keys)
+    return jax.vmap(lambda s, r, a, k: _solve(s, k, params, config, still, r, a))(
+        scenes, routes, anchors, keys)
 
 
 def _route_batch(scenes, keys, buffer, crab, window, mode="length"):
@@ -818,11 +873,13 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
         keys = jax.random.split(jax.random.key(0), b)
     else:
         keys = _check_key(keys, "keys", batch=b)
-    config, routes = _size(scenes, config, keys, chunk, devices)
+    config, seed = _size(scenes, config, keys, chunk, devices)
     params = _check_params(params, config)
     static = (config.structure, _still_water(scenes))
+    routes, anchors = _seed_args(seed, params, config)
     if routes is None:
         return batching.map_batch(_solve_batch, scenes, keys, shared=(params,), static=static,
                                   chunk=chunk, devices=devices, progress=progress)
-    return batching.map_batch(_solve_batch_routed, (scenes, routes), keys, shared=(params,),
-                              static=static, chunk=chunk, devices=devices, progress=progress)
+    return batching.map_batch(_solve_batch_routed, (scenes, routes, anchors), keys,
+                              shared=(params,), static=static, chunk=chunk, devices=devices,
+                              progress=progress)
