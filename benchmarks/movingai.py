@@ -24,7 +24,7 @@ margin is a little longer than it). Scenarios whose path is not feasible are lis
 planner's diagnostics (its grid route length and cost, and whether the seed route fitted into
 the given number of waypoints).
 
-Defaults: ``jaxabc.Config()`` (``waypoints="auto"``, iterations 200, 32 sources). With
+Defaults: ``jaxabc.Config()`` (``waypoints="auto"``, its iterations and polish, 32 sources). With
 ``--waypoints 12`` (the former default) the large maps get no certified path: their seed
 routes need 18-34 line-of-sight anchors.
 """
@@ -59,7 +59,7 @@ MAPS = {  # name: (map file, scen file)
     "berlin": ("Berlin_1_256.map", "Berlin_1_256-even-1.scen"),
 }
 DEFAULT_WAYPOINTS = "auto"  # = jaxabc.Config()
-DEFAULT_ITERATIONS = 200
+DEFAULT_ITERATIONS = jaxabc.Config().iterations  # = jaxabc.Config()
 
 
 def longest(scen, n, skip=0):

@@ -420,3 +420,195 @@ def tighten(poly, is_clear, *, rounds: int = 3, steps: int = 4, samples: int = 1
     for _ in range(rounds):
         poly, _ = jax.lax.scan(visit, poly, idx)
     return poly
+
+
+# --- Weighted moves (travel time or energy under a current) ----------------------------------
+
+MOVES = _MOVES  # (dr, dc) of the 8 moves, the order of a ``(8, H, W)`` move-cost array
+# 16 moves: the 8, then the knight moves (one row and two columns, two rows and one column),
+# the order of a ``(16, H, W)`` move-cost array.
+MOVES16 = _MOVES + ((-1, -2), (-1, 2), (1, -2), (1, 2), (-2, -1), (-2, 1), (2, -1), (2, 1))
+# Indices into MOVES16 of each sweep orientation's moves: to the row (column) that the sweep
+# relaxes from, lateral offsets 0, -1, +1, -2, +2.
+_SWEEP16 = ((0, 4, 5, 8, 9), (1, 6, 7, 10, 11), (2, 4, 6, 12, 14), (3, 5, 7, 13, 15))
+
+
+def _move_ok16(free):
+    """``(16, H, W)``: the 8 moves of :func:`_move_ok`, then the knight moves, allowed when
+    the four cells that the move's segment passes through are free."""
+    h, w = free.shape
+    fp = jnp.pad(free, 2, constant_values=False)
+
+    def at(dr, dc):
+        return fp[2 + dr:2 + dr + h, 2 + dc:2 + dc + w]
+
+    oks = [_move_ok(free)]
+    for dr, dc in MOVES16[8:]:
+        sr, sc = (dr > 0) - (dr < 0), (dc > 0) - (dc < 0)
+        mid = (at(0, sc) & at(dr, sc)) if abs(dc) == 2 else (at(sr, 0) & at(sr, dc))
+        oks.append((free & at(dr, dc) & mid)[None])
+    return jnp.concatenate(oks, 0)
+
+
+def _sweep_down5(d, costs):
+    """:func:`_sweep_down` with lateral offsets up to 2 (the knight moves)."""
+    cv, c1, c2, c3, c4 = costs
+    w = d.shape[1]
+
+    def body(prev, x):  # prev: the row above, padded with two inf on both sides
+        row, a, b, c, e, f = x
+        new = jnp.minimum(jnp.minimum(jnp.minimum(row, prev[2:-2] + a),
+                                      jnp.minimum(prev[1:-3] + b, prev[3:-1] + c)),
+                          jnp.minimum(prev[:-4] + e, prev[4:] + f))
+        return jnp.pad(new, 2, constant_values=jnp.inf), new
+
+    _, out = jax.lax.scan(body, jnp.full((w + 4,), jnp.inf, d.dtype),
+                          (d, cv, c1, c2, c3, c4))
+    return out
+
+
+def _oriented(cost):
+    """The move costs ``(8, H, W)`` (order :data:`MOVES`) as the ``(vertical, up-left,
+    up-right)`` triples of the four sweep orientations of :func:`distance_field`: each cell's
+    moves towards the row (column) that its sweep relaxes it from."""
+    n, s, w, e, nw, ne, sw, se = cost
+    down = (n, nw, ne)
+    up = (s[::-1], sw[::-1], se[::-1])
+    east = (w.T, nw.T, sw.T)
+    west = (e.T[::-1], ne.T[::-1], se.T[::-1])
+    return down, up, east, west
+
+
+def _check_moves(move_cost) -> int:
+    n = move_cost.shape[0]
+    if n not in (8, 16):
+        raise ValueError(f"move_cost: expected (8, H, W) or (16, H, W) move costs (MOVES or "
+                         f"MOVES16), got shape {move_cost.shape}")
+    return n
+
+
+def weighted_distance_field(grid, goal_rc, move_cost):
+    """Cost of the cheapest 8-connected route from every cell to ``goal_rc`` under per-move
+    costs (the same sweeps as :func:`distance_field`, with a cost per cell and direction).
+
+    The moves are those of :func:`distance_field` (free cells, no corner cutting); a move
+    whose cost is ``inf`` is not a move (a current the vehicle cannot sail, say). Costs may
+    differ by direction (with and against a current): ``move_cost[m, r, c]`` is the cost of
+    leaving cell ``(r, c)`` by move ``MOVES[m]``. The sweeps repeat until nothing changes, so
+    the field is the exact cheapest-route cost for any non-negative costs.
+
+    Args:
+      grid: ``(H, W)`` bool, True = blocked.
+      goal_rc: ``(row, col)`` of the goal cell.
+      move_cost: ``(8, H, W)`` float32, non-negative (``inf``: not a move); or ``(16, H, W)``
+        for the 16 moves of :data:`MOVES16` (the knight moves allowed when the four cells
+        that their segment passes through are free).
+
+    Returns:
+      ``(H, W)`` float32 route costs to the goal (``inf`` where unreachable or blocked).
+
+    Examples:
+      >>> import numpy as np
+      >>> g = np.zeros((1, 3), bool)
+      >>> cost = np.ones((8, 1, 3), np.float32); cost[3] = 0.5  # eastward moves are cheap
+      >>> [float(x) for x in weighted_distance_field(g, (0, 2), cost)[0]]
+      [1.0, 0.5, 0.0]
+      >>> [float(x) for x in weighted_distance_field(g, (0, 0), cost)[0]]
+      [0.0, 1.0, 2.0]
+    """
+    grid = jnp.asarray(grid, bool)
+    h, w = grid.shape
+    free = ~grid
+    n = _check_moves(move_cost)
+    ok = _move_ok(free) if n == 8 else _move_ok16(free)
+    cost = jnp.where(ok, jnp.asarray(move_cost, jnp.float32), jnp.inf)
+    d0 = jnp.full((h, w), jnp.inf, jnp.float32).at[goal_rc].set(0.0)
+    d0 = jnp.where(free, d0, jnp.inf)
+    if n == 8:
+        down, up, east, west = _oriented(cost)
+        sweep = _sweep_down
+    else:
+        down, up, east, west = (tuple(cost[i] for i in idx) for idx in _SWEEP16)
+        up = tuple(x[::-1] for x in up)
+        east = tuple(x.T for x in east)
+        west = tuple(x.T[::-1] for x in west)
+        sweep = _sweep_down5
+
+    def one_pass(d):
+        d = sweep(d, down)
+        d = sweep(d[::-1], up)[::-1]
+        t = sweep(d.T, east)
+        t = sweep(t[::-1], west)[::-1]
+        return t.T
+
+    def body(c):
+        d, _ = c
+        n = one_pass(d)
+        return n, jnp.any(n < d)
+
+    d, _ = jax.lax.while_loop(lambda c: c[1], body, (d0, jnp.asarray(True)))
+    return d
+
+
+def weighted_route(grid, start, goal, max_steps: int, move_cost):
+    """Cells of a cheapest 8-connected route under per-move costs (see
+    :func:`weighted_distance_field`), like :func:`grid_route`.
+
+    Args:
+      grid: ``(H, W)`` bool.
+      start, goal: ``(2,)`` world points.
+      max_steps: length of the returned route (static).
+      move_cost: ``(8, H, W)`` or ``(16, H, W)`` float32 (order :data:`MOVES` or
+        :data:`MOVES16`; ``inf``: not a move).
+
+    Returns:
+      ``(points (max_steps + 1, 2), length, reachable, to_go (max_steps + 1,))``: the route
+      as :func:`grid_route` gives it, its length in cells (cell to cell), whether the goal is
+      reachable, and the remaining route cost from each point's cell to the goal (so the cost
+      of the stretch from point ``i`` to point ``j`` is ``to_go[i] - to_go[j]``).
+
+    Examples:
+      >>> import numpy as np, jax.numpy as jnp
+      >>> cost = np.ones((8, 3, 3), np.float32)
+      >>> cost[[0, 4, 5]] = np.inf  # no move has a northward part...
+      >>> cost[0, :, 0] = 1.0  # ...but north along the west column
+      >>> pts, length, ok, to_go = weighted_route(np.zeros((3, 3), bool), jnp.array([1.5, 0.5]),
+      ...                                         jnp.array([1.5, 2.5]), 4, cost)
+      >>> pts.tolist(), float(length), to_go.tolist()
+      ([[1.5, 0.5], [0.5, 0.5], [0.5, 1.5], [0.5, 2.5], [1.5, 2.5]], 4.0, [4.0, 3.0, 2.0, 1.0, 0.0])
+    """
+    h, w = grid.shape
+    goal_rc = _cell_of(goal, h, w)
+    free = ~jnp.asarray(grid, bool)
+    n = _check_moves(move_cost)
+    ok = _move_ok(free) if n == 8 else _move_ok16(free)
+    cost = jnp.where(ok, jnp.asarray(move_cost, jnp.float32), jnp.inf)
+    d = weighted_distance_field(grid, goal_rc, cost)
+    table = MOVES16[:n]
+    steps = jnp.array([math.hypot(dr, dc) for dr, dc in table], jnp.float32)
+    moves = jnp.array(table, jnp.int32)
+    pad = 1 if n == 8 else 2
+    dp = jnp.pad(d, pad, constant_values=jnp.inf)
+    start_rc = jnp.stack(_cell_of(start, h, w))
+    reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
+
+    def body(carry, _):
+        rc, length = carry
+        r, c = rc[0], rc[1]
+        nb = dp[pad + r + moves[:, 0], pad + c + moves[:, 1]]
+        val = nb + cost[:, r, c]
+        m = jnp.argmin(val)
+        at_goal = (r == goal_rc[0]) & (c == goal_rc[1])
+        move = jnp.isfinite(val[m]) & ~at_goal
+        nxt = jnp.where(move, rc + moves[m], rc)
+        return (nxt, length + jnp.where(move, steps[m], 0.0)), nxt
+
+    (_, length), cells = jax.lax.scan(body, (start_rc, jnp.float32(0.0)), None,
+                                      length=max_steps)
+    cells = jnp.concatenate([start_rc[None], cells], 0)
+    centres = jnp.stack([cells[:, 1] + 0.5, h - cells[:, 0] - 0.5], -1).astype(jnp.float32)
+    at_goal = (cells[:, 0] == goal_rc[0]) & (cells[:, 1] == goal_rc[1])
+    pts = jnp.where(at_goal[:, None], goal[None], centres)
+    pts = pts.at[0].set(jnp.where(at_goal[0], goal, start))
+    to_go = d[cells[:, 0], cells[:, 1]]
+    return pts, jnp.where(reachable, length, jnp.inf), reachable, to_go
