@@ -148,14 +148,21 @@ def profile(name, grid, scen, cfg, margin, seed, repeats):
     win = sized.window
     buffer = jnp.asarray(cfg.penalty_buffer, jnp.float32)
 
+    def cell(p):  # the cell (row, col) that holds point p
+        return (jnp.clip(h - 1 - jnp.floor(p[1]).astype(jnp.int32), 0, h - 1),
+                jnp.clip(jnp.floor(p[0]).astype(jnp.int32), 0, w - 1))
+
     def field(s):
-        return gridsearch.distance_field(s.grid, gridsearch._cell_of(s.goal, h, w))
+        return gridsearch.distance_field(s.grid, cell(s.goal))
+
+    def seed_is_clear(s):  # the seed's line-of-sight test (clearance >= margin + buffer)
+        return lambda q: jaxabc.cost.sdf_lookup(q, s.sdf, h) >= s.margin + buffer
 
     def route(s):
         return gridsearch.grid_route(s.grid, s.start, s.goal, h * w)
 
     def anchors(s, r):
-        return gridsearch.anchor_indices(r, planner._seed_is_clear(s, buffer), window=win,
+        return gridsearch.anchor_indices(r, seed_is_clear(s), window=win,
                                          samples=4 * win, max_anchors=planner.SEED_ANCHORS)
 
     routes = jax.jit(jax.vmap(route))(scenes)[0]

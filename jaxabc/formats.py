@@ -592,8 +592,8 @@ def config_to_dict(config) -> dict:
 
     Examples:
       >>> import jaxabc
-      >>> config_to_dict(jaxabc.Config(iterations=50))
-      {'iterations': 50}
+      >>> config_to_dict(jaxabc.Config(iterations=100))
+      {'iterations': 100}
     """
     from jaxabc.planner import Config
 

@@ -40,7 +40,7 @@ def scene_file(tmp_path_factory):
 def two_processes(scene_file, tmp_path_factory, small_cfg):
     """Starts processes 0 and 1 (coordinator on 127.0.0.1); the reference runs meanwhile."""
     out = tmp_path_factory.mktemp("shards")
-    cfg = {f: getattr(small_cfg, f) for f in ("num_sources", "waypoints", "iterations")}
+    cfg = {f: getattr(small_cfg, f) for f in ("num_sources", "waypoints", "iterations", "polish")}
     port = _free_port()
     env = dict(os.environ, JAX_PLATFORMS="cpu",
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))

@@ -140,7 +140,7 @@ def test_result_round_trip_scene_and_geojson(tiny_scene, small_cfg, key, tmp_pat
     io.save_result(r, p, scene=tiny_scene, config=small_cfg, meta={"seed": 0})
     d = json.loads(p.read_text())
     assert d["travel_time"] is None and d["feasible"] is True
-    assert d["config"] == {"num_sources": 12, "waypoints": 6, "iterations": 40}
+    assert d["config"] == {"num_sources": 12, "waypoints": 6, "iterations": 40, "polish": 0}
     np.testing.assert_array_equal(np.asarray(d["path"], np.float32), np.asarray(r.path))
     _leaves_equal(r, io.load_result(p))
     _leaves_equal(tiny_scene, io.load_scene(p))  # the plan carries its scene
