@@ -7,6 +7,15 @@ import os
 import tempfile
 from pathlib import Path
 
+# The suite compiles many small programs and runs each briefly, so XLA's CPU backend compiles
+# at optimisation level 0 here (about a third less compile time; the same HLO-level
+# optimisations, so the same results). Set JAXABC_TEST_XLA_O to another level to override.
+# Set before jax is imported, so that this process and every child process see it.
+_level = os.environ.get("JAXABC_TEST_XLA_O", "0")
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + f" --xla_backend_optimization_level={_level}").strip()
+
 import jax
 import numpy as np
 import pytest

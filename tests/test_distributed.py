@@ -44,7 +44,8 @@ def two_processes(scene_file, tmp_path_factory, small_cfg):
     port = _free_port()
     env = dict(os.environ, JAX_PLATFORMS="cpu",
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    env["XLA_FLAGS"] = " ".join([env.get("XLA_FLAGS", ""),
+                                 "--xla_force_host_platform_device_count=2"]).strip()
     procs = [subprocess.Popen(
         [sys.executable, "-m", "jaxabc.distributed", "--scenes", str(scene_file),
          "--out", str(out / "shards"), "--coordinator", f"127.0.0.1:{port}",
