@@ -903,7 +903,7 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
     Examples:
       >>> import jaxabc
       >>> batch = jaxabc.stack_scenes([jaxabc.scenes.paper(i) for i in (1, 2, 3)])
-      >>> cfg = jaxabc.Config(num_sources=12, waypoints=6, iterations=40)
+      >>> cfg = jaxabc.Config(num_sources=12, waypoints=6, iterations=40, polish=0)
       >>> r = jaxabc.solve_batch(batch, config=cfg)
       >>> r.length.shape, bool(r.feasible.all())
       ((3,), True)

@@ -23,7 +23,7 @@ from jaxabc.cli import main
 matplotlib.use("Agg")
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ["--config", "num_sources=12", "waypoints=6", "iterations=40"]
+SMALL = ["--config", "num_sources=12", "waypoints=6", "iterations=40", "polish=0"]
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +62,7 @@ def test_plan_writes_plan_and_picture(planned, files, small_cfg, tiny_scene, cap
     # The file's length is the length of its own path (summed here independently).
     p = np.asarray(d["path"])
     assert abs(np.linalg.norm(np.diff(p, axis=0), axis=1).sum() - d["length"]) < 1e-3
-    assert d["config"] == {"num_sources": 12, "waypoints": 6, "iterations": 40}
+    assert d["config"] == {"num_sources": 12, "waypoints": 6, "iterations": 40, "polish": 0}
     np.testing.assert_array_equal(np.asarray(io.load_scene(out).grid), tiny_grid())
     assert (files / "plan.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The same map as an image (dark = blocked) plans the same path; --json for scripts.

@@ -260,7 +260,7 @@ def count_traces(fun_name):
 
 
 def test_solve_traces_once_per_config_and_shape(tiny_scene, paper_results, small_cfg):
-    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none")
+    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none", polish=0)
     other = jaxabc.Scene.from_grid(np.asarray(tiny_scene.grid), start=(1.5, 6.5),
                                    goal=(6.5, 1.5), margin=0.2)
     with count_traces("_solve") as n:
@@ -268,7 +268,7 @@ def test_solve_traces_once_per_config_and_shape(tiny_scene, paper_results, small
         assert n[0] == 1
         r2 = _np(jaxabc.solve(other, key=jax.random.key(2), config=cfg))
         r3 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(3), config=jaxabc.Config(
-            num_sources=4, waypoints=2, iterations=3, smooth="none")))  # equal, not identical
+            num_sources=4, waypoints=2, iterations=3, smooth="none", polish=0)))  # equal, new
         # Numbers are traced: another weight, noise, spread or limit does not recompile ...
         r4 = _np(jaxabc.solve(tiny_scene, key=jax.random.key(1), config=cfg.replace(
             penalty_weight=3.0, init_noise=0.1, smooth_spread=0.2, limit=2, max_crab=1.0)))
@@ -297,7 +297,7 @@ def test_solve_traces_once_per_config_and_shape(tiny_scene, paper_results, small
 def test_vmapped_penalty_weight_sweep(tiny_scene):
     """32 penalty weights in one vmapped call; each element equals its own solve, and the
     cost reported is the cost under that element's weight."""
-    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none")
+    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none", polish=0)
     weights = jnp.linspace(0.0, 310.0, 32)
     sweep = cfg.params.sweep(penalty_weight=weights)
     assert sweep.limit.shape == (32,) and sweep.guide.shape == (32,)
@@ -454,7 +454,7 @@ def test_solve_names_bad_keys_and_params(tiny_scene, small_cfg):
 
 def test_start_equal_goal_and_empty_mover_list(tiny_scene):
     """start == goal is a valid problem: length 0, every waypoint at the start."""
-    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none")
+    cfg = jaxabc.Config(num_sources=4, waypoints=2, iterations=3, smooth="none", polish=0)
     g = np.asarray(tiny_scene.grid)
     scene = jaxabc.Scene.from_grid(g, start=(0.5, 7.5), goal=(0.5, 7.5), margin=0.1,
                                    movers=jaxabc.Movers.random_walk([]))
@@ -662,7 +662,7 @@ def test_seed_anchors_are_clear_and_reused_exactly():
 
 
 def test_auto_waypoints_sizes_k_from_the_route(tiny_scene):
-    cfg = jaxabc.Config(num_sources=12, iterations=40)
+    cfg = jaxabc.Config(num_sources=12, iterations=40, polish=0)
     assert cfg.auto
     sized = jaxabc.size_config(tiny_scene, cfg)
     k = sized.waypoints
@@ -682,7 +682,7 @@ def test_auto_waypoints_batch_takes_the_largest_and_vmap_needs_sizing(tiny_scene
     # A serpentine route needs many more anchors than the tiny map's.
     g = _serpentine(32)
     long = jaxabc.Scene.from_grid(g, start=(0.5, 31.5), goal=(31.5, 0.5), margin=0.1)
-    cfg = jaxabc.Config(num_sources=12, iterations=40)
+    cfg = jaxabc.Config(num_sources=12, iterations=40, polish=0)
     k_long = jaxabc.size_config(long, cfg).waypoints
     assert k_long > jaxabc.size_config(tiny_scene, cfg).waypoints
     # Every wall is a turn: the route needs at least one anchor per wall.
