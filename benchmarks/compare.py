@@ -36,11 +36,12 @@ import _util  # noqa: E402
 import reference as ref  # noqa: E402
 
 PROBE = r"""
-import json, statistics, sys, time
+import dataclasses, json, statistics, sys, time
 import jax, numpy as np
 import jaxabc
 a = json.loads(sys.argv[1])
-cfg = jaxabc.Config(waypoints=a["k"])
+known = {f.name for f in dataclasses.fields(jaxabc.Config)}
+cfg = jaxabc.Config(**{k: v for k, v in a["fields"].items() if k in known})
 paper = [jaxabc.scenes.paper(i) for i in range(1, 5)]
 rnd = jaxabc.scenes.random_batch(jax.random.key(a["seed"]), a["n"], (20, 20), (0.1, 0.3))
 parts = [jax.tree_util.tree_map(lambda x, i=i: x[i], rnd) for i in range(a["n"])]
@@ -72,10 +73,10 @@ def _export(rev: str, dest: Path) -> str:
     return full
 
 
-def _probe(tree: Path, args, out: Path) -> dict:
+def _probe(tree: Path, args, fields: dict, out: Path) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
-    spec = {"k": args.waypoints, "seed": args.seed, "n": args.n, "batch": args.batch,
+    spec = {"fields": fields, "seed": args.seed, "n": args.n, "batch": args.batch,
             "repeats": args.repeats, "out": str(out)}
     subprocess.run([sys.executable, "-c", PROBE, json.dumps(spec)], env=env, check=True,
                    cwd=str(tree))
@@ -108,11 +109,16 @@ def main():
         tmp = Path(tmp)
         (tmp / "old").mkdir()
         rev = _export(args.rev, tmp / "old")
-        trees = {"old": tmp / "old", "new": ROOT}
-        got = {"old": [], "new": []}
+        k = {"waypoints": args.waypoints}
+        # "new": this tree with the earlier default numbers (200 iterations, no polish);
+        # "new, defaults": this tree's own defaults (fewer iterations and the polish).
+        runs = {"old": (tmp / "old", k),
+                "new": (ROOT, {**k, "iterations": 200, "polish": 0}),
+                "new, defaults": (ROOT, k)}
+        got = {name: [] for name in runs}
         for rnd in range(2):
-            for name in ("old", "new"):
-                got[name].append(_probe(trees[name], args, tmp / f"{name}{rnd}.npz"))
+            for i, (name, (tree, fields)) in enumerate(runs.items()):
+                got[name].append(_probe(tree, args, fields, tmp / f"{i}-{rnd}.npz"))
 
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                           capture_output=True, text=True).stdout.strip() or "?"
@@ -120,13 +126,15 @@ def main():
                            capture_output=True, text=True).stdout.strip()
     print(f"machine: {_util.machine()}; load average {os.getloadavg()[0]:.1f} at the end  ")
     print(f"old = revision {rev}; new = this tree ({head}{' with local changes' if dirty else ''})"
-          f"; both Config(waypoints={args.waypoints}), otherwise default  ")
+          f"; Config(waypoints={args.waypoints}) with the earlier defaults' numbers (200 "
+          "iterations, no polish) for old and new, and this tree's defaults for 'new, "
+          "defaults'  ")
     print(f"quality set: 4 built-in scenes + {args.n} random 20x20 maps (seed {args.seed}, "
           f"10-30 %); speed: solve_batch of {args.batch} random 20x20 scenes (seed "
           f"{args.seed + 1}), median of {args.repeats} runs per process, 2 processes per tree, "
-          "alternating old/new  ")
+          "alternating the runs  ")
     rows, stats = [], {}
-    for name in ("old", "new"):
+    for name in got:
         r = got[name][0]
         ratios, clear = _quality(r)
         ms = [1e3 * statistics.median(g["runs"]) / args.batch for g in got[name]]
@@ -145,7 +153,9 @@ def main():
     same = np.all(old["path"] == new["path"], axis=(1, 2))
     rel = np.abs(new["length"] - old["length"]) / old["length"]
     print()
-    print(f"new / old time per scene: {stats['new'][1] / stats['old'][1]:.3f}; identical paths: "
+    print(f"time per scene, new / old: {stats['new'][1] / stats['old'][1]:.3f}; new, defaults / "
+          f"old: {stats['new, defaults'][1] / stats['old'][1]:.3f}. New against old: "
+          f"identical paths: "
           f"{same.sum()} of {len(same)}; feasibility equal in "
           f"{np.sum(old['feasible'] == new['feasible'])} of {len(same)}; max relative length "
           f"difference {rel.max():.1e}  ")
