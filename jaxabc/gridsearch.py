@@ -109,11 +109,18 @@ def distance_field(grid, goal_rc):
     down, up = _row_costs(free), _row_costs(free[::-1])
     east, west = _row_costs(free.T), _row_costs(free.T[::-1])
 
+    return _relax(d0, _sweep_down, down, up, east, west)
+
+
+def _relax(d0, sweep, down, up, east, west):
+    """Gauss-Seidel: sweeps down, up, east and west (each with its oriented move costs) until
+    a whole pass lowers no distance."""
+
     def one_pass(d):
-        d = _sweep_down(d, down)
-        d = _sweep_down(d[::-1], up)[::-1]
-        t = _sweep_down(d.T, east)
-        t = _sweep_down(t[::-1], west)[::-1]
+        d = sweep(d, down)
+        d = sweep(d[::-1], up)[::-1]
+        t = sweep(d.T, east)
+        t = sweep(t[::-1], west)[::-1]
         return t.T
 
     def body(c):
@@ -533,21 +540,7 @@ def weighted_distance_field(grid, goal_rc, move_cost):
         east = tuple(x.T for x in east)
         west = tuple(x.T[::-1] for x in west)
         sweep = _sweep_down5
-
-    def one_pass(d):
-        d = sweep(d, down)
-        d = sweep(d[::-1], up)[::-1]
-        t = sweep(d.T, east)
-        t = sweep(t[::-1], west)[::-1]
-        return t.T
-
-    def body(c):
-        d, _ = c
-        n = one_pass(d)
-        return n, jnp.any(n < d)
-
-    d, _ = jax.lax.while_loop(lambda c: c[1], body, (d0, jnp.asarray(True)))
-    return d
+    return _relax(d0, sweep, down, up, east, west)
 
 
 def weighted_route(grid, start, goal, max_steps: int, move_cost):
