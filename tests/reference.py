@@ -156,28 +156,46 @@ def octile_distances(grid, goal_rc):
         ``(H, W)`` float64 array, ``inf`` where blocked or unreachable.
     """
     grid = _check_grid(grid)
+
+    def step(pr, pc, dr, dc):
+        if dr and dc and (grid[pr + dr, pc] or grid[pr, pc + dc]):
+            return math.inf
+        return SQRT2 if dr and dc else 1.0
+
+    return _dijkstra_to_goal(grid, goal_rc, _MOVES8, step)
+
+
+_MOVES8 = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
+
+
+def _dijkstra_to_goal(grid, goal_rc, moves, step):
+    """Cost from every free cell to ``goal_rc``: a Dijkstra from the goal over reversed moves.
+
+    ``step(pr, pc, dr, dc)`` is the cost of the move ``(dr, dc)`` from the free, in-map cell
+    ``(pr, pc)`` into the free cell ``(pr + dr, pc + dc)``, ``inf`` where it is no move.
+
+    Returns:
+        ``(H, W)`` float64, ``inf`` where blocked or unreachable.
+    """
     h, w = grid.shape
     dist = np.full((h, w), math.inf)
     goal = (int(goal_rc[0]), int(goal_rc[1]))
     if grid[goal]:
         return dist
-    moves = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
     dist[goal] = 0.0
     heap = [(0.0, goal)]
     while heap:
         d, (r, c) = heapq.heappop(heap)
         if d > dist[r, c]:
             continue
-        for dr, dc in moves:
-            nr, nc = r + dr, c + dc
-            if not (0 <= nr < h and 0 <= nc < w) or grid[nr, nc]:
+        for dr, dc in moves:  # a move (dr, dc) from (r - dr, c - dc) arrives at (r, c)
+            pr, pc = r - dr, c - dc
+            if not (0 <= pr < h and 0 <= pc < w) or grid[pr, pc]:
                 continue
-            if dr and dc and (grid[r + dr, c] or grid[r, c + dc]):
-                continue
-            nd = d + (SQRT2 if dr and dc else 1.0)
-            if nd < dist[nr, nc]:
-                dist[nr, nc] = nd
-                heapq.heappush(heap, (nd, (nr, nc)))
+            nd = d + step(pr, pc, dr, dc)
+            if nd < dist[pr, pc]:
+                dist[pr, pc] = nd
+                heapq.heappush(heap, (nd, (pr, pc)))
     return dist
 
 
@@ -743,37 +761,22 @@ def current_lattice_times(grid, goal_rc, field, speed, max_crab=math.pi / 3, pie
         ``(H, W)`` float64, ``inf`` where blocked or unreachable.
     """
     grid = _check_grid(grid)
-    h, w = grid.shape
-    dist = np.full((h, w), math.inf)
-    goal = (int(goal_rc[0]), int(goal_rc[1]))
-    if grid[goal]:
-        return dist
-    moves = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, dc) != (0, 0)]
+    moves = list(_MOVES8)
     if neighbours == 16:
         moves += [(dr, dc) for dr in (-2, -1, 1, 2) for dc in (-2, -1, 1, 2)
                   if abs(dr) != abs(dc)]
-    dist[goal] = 0.0
-    heap = [(0.0, goal)]
-    while heap:
-        d, (r, c) = heapq.heappop(heap)
-        if d > dist[r, c]:
-            continue
-        for dr, dc in moves:  # a move (dr, dc) from (r - dr, c - dc) arrives at (r, c)
-            pr, pc = r - dr, c - dc
-            if not (0 <= pr < h and 0 <= pc < w) or grid[pr, pc]:
-                continue
-            if abs(dr) + abs(dc) == 3:
-                if not _segment_cells_free(grid, cell_centre(grid.shape, pr, pc),
-                                           cell_centre(grid.shape, r, c)):
-                    continue
-            elif dr and dc and (grid[pr + dr, pc] or grid[pr, pc + dc]):
-                continue
-            t = _sail_pieces(cell_centre(grid.shape, pr, pc), cell_centre(grid.shape, r, c),
-                             field, speed, max_crab, pieces)
-            if d + t < dist[pr, pc]:
-                dist[pr, pc] = d + t
-                heapq.heappush(heap, (d + t, (pr, pc)))
-    return dist
+
+    def step(pr, pc, dr, dc):
+        a = cell_centre(grid.shape, pr, pc)
+        b = cell_centre(grid.shape, pr + dr, pc + dc)
+        if abs(dr) + abs(dc) == 3:
+            if not _segment_cells_free(grid, a, b):
+                return math.inf
+        elif dr and dc and (grid[pr + dr, pc] or grid[pr, pc + dc]):
+            return math.inf
+        return _sail_pieces(a, b, field, speed, max_crab, pieces)
+
+    return _dijkstra_to_goal(grid, goal_rc, moves, step)
 
 
 def time_optimal_lattice(grid, start_xy, goal_xy, field, speed, *, margin=0.1,
