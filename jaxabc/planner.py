@@ -405,6 +405,12 @@ def _active_movers(scene: Scene, p: Params):
     return movers.screen(scene.movers, scene.start, scene.goal, p.screen_usv, p.screen_line)
 
 
+def _mover_penalty_on(scene: Scene, cfg: Config) -> bool:
+    """Whether the cost carries iabc's timed mover penalty (static: the variant and whether
+    the scene has movers at all)."""
+    return cfg.improved and scene.movers.pos.shape[0] > 0
+
+
 def _path_objective(scene: Scene, cfg: Config, p: Params,
                     still: bool = False) -> PathObjective:
     """The incremental path objective with the config's cost. ``still``: the current is
@@ -413,7 +419,7 @@ def _path_objective(scene: Scene, cfg: Config, p: Params,
     params = _cost_params(cfg, p)
     if still and params.objective == "length":
         params = params._replace(currents=False)
-    timed = params.movers and scene.movers.pos.shape[0] > 0
+    timed = _mover_penalty_on(scene, cfg)
     active = _active_movers(scene, p) if timed else None
     return path_objective(scene, params, waypoints=cfg.waypoints, active=active)
 
@@ -483,8 +489,7 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
         is_clear = _seed_is_clear(scene, p.penalty_buffer)
         pulled = gridsearch.string_pull(route, is_clear, k, window=win, samples=4 * win,
                                         chord_ok=chord_ok, anchors=anchors)
-        timed = _cost_params(cfg, p).movers and scene.movers.pos.shape[0] > 0
-        if mode == "length" and not timed:
+        if mode == "length" and not _mover_penalty_on(scene, cfg):
             # Tightening pulls the anchors towards the shortest path: a fast seed in a
             # current keeps them on its route, and with iabc's mover penalty the taut path
             # is where the movers cross (paper_movers(3): cost 242 tightened, 32 not).
