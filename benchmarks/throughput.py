@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _util  # noqa: E402
 
 import jaxabc  # noqa: E402
-from jaxabc import clearance, colony, currents, planner, smooth  # noqa: E402
+from jaxabc import clearance, colony, planner, smooth  # noqa: E402
 from jaxabc.cost import polygon  # noqa: E402
 
 
@@ -228,11 +228,13 @@ def _fixed_stages(scenes, keys, cfg, repeats):
     _, t, polys = _util.timed(jax.jit(jax.vmap(seed)), scenes, routes[0], repeats=repeats)
     out.append(("seeding: string pulling of the grid route", t))
 
+    still = planner._still_water(scenes)
+
     def cert(s, q):
         h, w = s.shape
         extra = planner.certify_points(s.shape)
         return (clearance.certify_fast(q, clearance.pad_blocked(s.grid), h, w, extra),
-                currents.travel_time(q, s, max_crab=crab, extra=extra))
+                planner._travel_time(q, s, extra, crab, still))
 
     _, t, _ = _util.timed(jax.jit(jax.vmap(cert)), scenes, polys, repeats=repeats)
     out.append(("certify one candidate polygon (clearance and sailability)", t))

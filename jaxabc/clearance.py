@@ -35,6 +35,32 @@ def pad_blocked(grid):
     return jnp.pad(jnp.asarray(grid, bool), PAD, constant_values=True)
 
 
+def _neighbour_bits(padded):
+    """``(H + 2*PAD, W + 2*PAD)`` int32: bit ``5 i + j`` of entry ``[r, c]`` says whether the
+    padded cell ``[r + i - RADIUS, c + j - RADIUS]`` (indices clipped to the padded grid) is
+    blocked.
+
+    One gather of these bits replaces the 25 gathers of a 5x5 neighbourhood per query: on CPU,
+    XLA runs gathers one element at a time, and they dominated every clearance query.
+    """
+    hp, wp = padded.shape
+    edge = jnp.pad(jnp.asarray(padded, bool), RADIUS, mode="edge").astype(jnp.int32)
+    n = 2 * RADIUS + 1
+    bits = jnp.zeros((hp, wp), jnp.int32)
+    for i in range(n):
+        for j in range(n):
+            bits = bits | (edge[i:i + hp, j:j + wp] << (i * n + j))
+    return bits
+
+
+def _centre_bits(col, row, padded):
+    """The :func:`_neighbour_bits` of the cells ``(row, col)`` (map indices, any shape)."""
+    hp, wp = padded.shape
+    pr = jnp.clip(row + PAD, 0, hp - 1)
+    pc = jnp.clip(col + PAD, 0, wp - 1)
+    return _neighbour_bits(padded).reshape(-1)[pr * wp + pc]
+
+
 def _neighbourhood(centres, padded, height):
     """Boxes of the 5x5 cells around the cell containing each centre.
 
@@ -50,9 +76,11 @@ def _neighbourhood(centres, padded, height):
     n = (2 * RADIUS + 1) ** 2  # explicit, so that empty batches reshape too
     rows = rows.reshape(rows.shape[:-2] + (n,))
     cols = cols.reshape(cols.shape[:-2] + (n,))
-    pr = jnp.clip(rows + PAD, 0, padded.shape[0] - 1)
-    pc = jnp.clip(cols + PAD, 0, padded.shape[1] - 1)
-    blocked = padded[pr, pc]
+    # A centre more than PAD cells outside the map is clipped onto the padding, so its
+    # neighbours differ from clipping each neighbour alone; such points are outside the map,
+    # and every caller reports them as clearance 0.
+    bits = _centre_bits(col, row, padded)
+    blocked = ((bits[..., None] >> np.arange(n, dtype=np.int32)) & 1) > 0
     lo = jnp.stack([cols, height - rows - 1], -1).astype(centres.dtype)
     return lo, lo + 1.0, blocked
 
@@ -74,12 +102,28 @@ def point_clearance(points, padded, height, width):
       ``(...)`` distances; 0 inside a blocked cell or outside the map.
     """
     points = jnp.asarray(points)
-    lo, hi, blocked = _neighbourhood(points, padded, height)
-    p = points[..., None, :]
-    gap = jnp.maximum(jnp.maximum(lo - p, p - hi), 0.0)
-    d = jnp.sqrt(jnp.sum(gap * gap, -1))
-    d = jnp.min(jnp.where(blocked, d, POINT_CAP), -1)
-    d = jnp.minimum(d, POINT_CAP)
+    x, y = points[..., 0], points[..., 1]
+    col = jnp.floor(x).astype(jnp.int32)
+    row = (height - 1 - jnp.floor(y)).astype(jnp.int32)
+    bits = _centre_bits(col, row, padded)
+    # The 25 boxes one by one on the query's own shape (elementwise work that XLA fuses and
+    # vectorises); the same arithmetic as a box [lo, lo + 1] of _neighbourhood.
+    n = 2 * RADIUS + 1
+    gx2, gy2 = [], []
+    for k in range(n):
+        off = k - RADIUS
+        lox = (col + off).astype(points.dtype)
+        g = jnp.maximum(jnp.maximum(lox - x, x - (lox + 1.0)), 0.0)
+        gx2.append(g * g)
+        loy = (height - (row + off) - 1).astype(points.dtype)
+        g = jnp.maximum(jnp.maximum(loy - y, y - (loy + 1.0)), 0.0)
+        gy2.append(g * g)
+    best = jnp.full(x.shape, POINT_CAP * POINT_CAP, points.dtype)
+    for i in range(n):
+        for j in range(n):
+            blocked = ((bits >> (i * n + j)) & 1) > 0
+            best = jnp.where(blocked, jnp.minimum(best, gx2[j] + gy2[i]), best)
+    d = jnp.minimum(jnp.sqrt(best), POINT_CAP)
     return jnp.where(_outside(points, height, width), 0.0, d)
 
 

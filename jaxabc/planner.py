@@ -525,15 +525,24 @@ def _certified(clear, margin):
     return (clear >= margin) & (clear > 0)
 
 
-def _clear_and_sailable(poly, scene: Scene, padded, extra: int, max_crab):
+def _travel_time(path, scene: Scene, extra: int, max_crab, still: bool):
+    """:func:`jaxabc.currents.travel_time` of ``path``; in still water (``still``: the
+    current is known to be zero everywhere) every stretch is sailable at ``usv_speed``, so
+    the time is the length over the speed, without the densified walk through the current."""
+    if still:
+        return path_length(path) / scene.usv_speed
+    return currents.travel_time(path, scene, max_crab=max_crab, extra=extra)
+
+
+def _clear_and_sailable(poly, scene: Scene, padded, extra: int, max_crab, still=False):
     """Whether the polygon ``(K + 2, 2)`` is certified clear and can be sailed."""
     h, w = scene.shape
     clear = clearance.certify_fast(poly, padded, h, w, extra)
-    sail = jnp.isfinite(currents.travel_time(poly, scene, max_crab=max_crab, extra=extra))
+    sail = jnp.isfinite(_travel_time(poly, scene, extra, max_crab, still))
     return _certified(clear, scene.margin) & sail
 
 
-def _first_certified(polys, order, scene: Scene, padded, extra: int, max_crab):
+def _first_certified(polys, order, scene: Scene, padded, extra: int, max_crab, still=False):
     """Index of the first of ``polys[order]`` that certifies, or -1 when none does."""
     n = polys.shape[0]
 
@@ -544,7 +553,7 @@ def _first_certified(polys, order, scene: Scene, padded, extra: int, max_crab):
     def body(c):
         i, found = c
         j = order[i]
-        ok = _clear_and_sailable(polys[j], scene, padded, extra, max_crab)
+        ok = _clear_and_sailable(polys[j], scene, padded, extra, max_crab, still)
         return i + 1, jnp.where(ok, j, found)
 
     _, found = jax.lax.while_loop(cond, body, (jnp.asarray(0), jnp.asarray(-1, order.dtype)))
@@ -596,7 +605,7 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     # one, usually certifies one or two polygons instead of all of them.
     first = jnp.arange(costs.shape[0]) == 0
     order = jnp.argsort(jnp.where(first, -jnp.inf, costs) if cfg.polish else costs)
-    pick = _first_certified(polys, order, scene, padded, extra, p.max_crab)
+    pick = _first_certified(polys, order, scene, padded, extra, p.max_crab, still)
     pick = jnp.where(pick < 0, jnp.argmin(costs), pick)
     poly = polys[pick]
 
@@ -611,7 +620,7 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     path = jnp.where(same, jnp.broadcast_to(scene.start, path.shape).astype(path.dtype), path)
     cost = jnp.where(same, colony.clean(objective.full(still_x[None])[0][0]), cost)
     clear = clearance.certify_fast(path, padded, h, w, extra)
-    ttime = currents.travel_time(path, scene, max_crab=p.max_crab, extra=extra)
+    ttime = _travel_time(path, scene, extra, p.max_crab, still)
     ttime = jnp.where(same, 0.0, ttime)
     feasible = _certified(clear, scene.margin) & jnp.isfinite(ttime)
     return Result(
