@@ -258,10 +258,10 @@ def _fixed_stages(scenes, keys, cfg, repeats):
             m = s.margin
             lo = jnp.tile(jnp.stack([m, m]), k)
             hi = jnp.tile(jnp.stack([w - m, h - m]), k)
-            ob = jaxabc.cost.path_objective(s, cp, waypoints=k)
-            return jaxabc.polish.polish(lambda x: ob.full(x[None])[0][0],
-                                        q[1:-1].reshape(-1), lo, hi, steps=cfg.polish,
-                                        learning_rate=cfg.polish_rate)[0]
+            return jaxabc.polish.polish(
+                lambda x: jaxabc.cost.gradient_cost(x, s, cp, waypoints=k),
+                q[1:-1].reshape(-1), lo, hi, steps=cfg.polish,
+                learning_rate=cfg.polish_rate)[0]
 
         _, t, _ = _util.timed(jax.jit(jax.vmap(polished)), scenes, polys, repeats=repeats)
         out.append(("polish", t))

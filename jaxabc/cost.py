@@ -53,6 +53,9 @@ class CostParams(NamedTuple):
 def sdf_corners(sdf):
     """Packs the lattice so that one gather fetches a lattice square's four corner values.
 
+    :func:`sdf_lookup` no longer needs it (four scalar gathers from the lattice itself are
+    several times faster on CPU than one gather of these rows); kept for callers that use it.
+
     Returns:
       ``((ni - 1) * (nj - 1), 4)``: ``[s00, s01, s10, s11]`` per square, row-major.
     """
@@ -67,11 +70,13 @@ def sdf_lookup(points, sdf, height, corners=None):
       points: ``(..., 2)`` world ``(x, y)``.
       sdf: ``(SDF_RES*H + 1, SDF_RES*W + 1)`` lattice, ``Scene.sdf``.
       height: ``H`` of the map (static int).
-      corners: optional :func:`sdf_corners` of ``sdf`` (faster when looked up many times).
+      corners: unused (accepted for compatibility: it was a faster layout of ``sdf`` for
+        one wide gather; four scalar gathers from ``sdf`` are faster on CPU still).
 
     Returns:
       ``(...)`` interpolated signed distance (points outside the map are clamped to it).
     """
+    del corners
     ni, nj = sdf.shape
     u = jnp.clip(points[..., 0] * SDF_RES, 0.0, nj - 1.0)
     v = jnp.clip((height - points[..., 1]) * SDF_RES, 0.0, ni - 1.0)
@@ -79,16 +84,47 @@ def sdf_lookup(points, sdf, height, corners=None):
     i0 = jnp.clip(jnp.floor(v).astype(jnp.int32), 0, ni - 2)
     fu = u - j0
     fv = v - i0
-    if corners is None:
-        corners = sdf_corners(sdf)
-    q = corners[i0 * (nj - 1) + j0]
-    s00, s01, s10, s11 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    # Four scalar gathers: XLA on CPU runs a gather of 4-wide rows element by element, about
+    # 5x slower than these.
+    flat = sdf.reshape(-1)
+    i = i0 * nj + j0
+    s00, s01, s10, s11 = flat[i], flat[i + 1], flat[i + nj], flat[i + nj + 1]
     top = s00 + fu * (s01 - s00)
     bot = s10 + fu * (s11 - s10)
     return top + fv * (bot - top)
 
 
-def _static_terms(a, b, scene: Scene, params: CostParams, corners, t0=None):
+def _sample_segments(a, b, samples: int, products: bool = False):
+    """:func:`jaxabc.currents.sample_segments` (``length, e, pts``).
+
+    ``products``: the sample points as a matrix product of the two ends with the
+    ``(2, samples)`` interpolation weights, for a cost that is differentiated (the gradient
+    polish). Its gradient then sums over the samples by matrix products too, where autodiff
+    of the broadcast writes reductions that XLA on CPU runs several times slower (the polish
+    spent most of its time in them). The points agree to rounding, not bit for bit, and XLA
+    rounds a product differently for a batch and a single scene, so the colony keeps the
+    broadcast (``solve_batch`` and ``solve`` agree more closely).
+    """
+    d = b - a
+    length = jnp.sqrt(jnp.sum(d * d, -1) + 1e-12)
+    e = d / length[..., None]
+    t = (jnp.arange(samples, dtype=a.dtype) + 0.5) / samples
+    if products:
+        weights = jnp.stack([1.0 - t, t])  # (2, samples)
+        ends = jnp.stack([a, b], -1)  # (..., 2 coordinates, 2 ends)
+        return length, e, jnp.swapaxes(ends @ weights, -1, -2)  # (..., samples, 2)
+    return length, e, a[..., None, :] + t[:, None] * d[..., None, :]
+
+
+def _mean_last(v):
+    """Mean over the last axis as a product (XLA on CPU runs the reduction, fused into the
+    elementwise work before it, several times slower)."""
+    n = v.shape[-1]
+    return v @ jnp.full((n,), 1.0 / n, v.dtype)
+
+
+def _static_terms(a, b, scene: Scene, params: CostParams, corners, t0=None,
+                  products: bool = False):
     """Objective part, static-obstacle and current penalties, and duration of segments.
 
     With a time-varying current, ``a -> b`` are consecutive segments along axis -2 (the
@@ -98,10 +134,10 @@ def _static_terms(a, b, scene: Scene, params: CostParams, corners, t0=None):
     Returns:
       ``(cost (...), duration (...), sample points (..., samples, 2), length (...))``.
     """
-    length, e, pts = _cur.sample_segments(a, b, params.samples)
+    length, e, pts = _sample_segments(a, b, params.samples, products)
     sd = sdf_lookup(pts, scene.sdf, scene.grid.shape[-2], corners)
     viol = jax.nn.relu(scene.margin + params.buffer - sd)
-    cost = params.weight * length * jnp.mean(viol, -1)
+    cost = params.weight * length * _mean_last(viol)
     speed = scene.usv_speed
     needs_motion = params.currents or params.objective != "length"
     if needs_motion:
@@ -296,12 +332,41 @@ def polygon_terms(poly, scene: Scene, params: CostParams | None = None, corners=
       ``(costs (..., K + 1), durations (..., K + 1))``.
     """
     params = CostParams() if params is None else params
+    return _polygon_terms(poly, scene, params, corners, active)
+
+
+def _polygon_terms(poly, scene: Scene, params: CostParams, corners=None, active=None,
+                   products: bool = False):
+    """:func:`polygon_terms`; ``products``: sample points for a fast gradient
+    (:func:`_sample_segments`)."""
     a, b = poly[..., :-1, :], poly[..., 1:, :]
-    cost, dur, pts, length = _static_terms(a, b, scene, params, corners)
+    cost, dur, pts, length = _static_terms(a, b, scene, params, corners, products=products)
     if _uses_movers(scene, params):
         t0 = jnp.cumsum(dur, -1) - dur
         cost = cost + _mover_penalty(a, b, length, dur, t0, scene, params, active)
     return cost, dur
+
+
+def gradient_cost(x, scene: Scene, params: CostParams, *, waypoints: int, active=None):
+    """The cost of flat sources ``x (..., 2K)``, as ``path_objective(...).full`` gives it,
+    written for differentiation: its gradient runs several times faster on CPU (the
+    samples' sums as matrix products, :func:`_sample_segments`); values agree to rounding.
+
+    Examples:
+      >>> import jax, jax.numpy as jnp, jaxabc
+      >>> scene = jaxabc.scenes.paper(1)
+      >>> x = jnp.linspace(scene.start, scene.goal, 6)[1:-1].reshape(1, 8)
+      >>> c = jaxabc.cost.gradient_cost(x, scene, jaxabc.CostParams(), waypoints=4)
+      >>> full = jaxabc.cost.path_objective(scene, waypoints=4).full(x)[0]
+      >>> bool(jnp.allclose(c, full, rtol=1e-6))
+      True
+      >>> jax.grad(lambda x: jaxabc.cost.gradient_cost(x, scene, jaxabc.CostParams(),
+      ...                                               waypoints=4)[0])(x).shape
+      (1, 8)
+    """
+    poly = polygon(x.reshape(x.shape[:-1] + (waypoints, 2)), scene)
+    seg, _ = _polygon_terms(poly, scene, params, active=active, products=True)
+    return jnp.sum(seg, -1)
 
 
 def polygon(waypoints, scene: Scene):

@@ -16,6 +16,7 @@ from jaxabc.cost import (
     OBJECTIVES,
     CostParams,
     PathObjective,
+    gradient_cost,
     path_length,
     path_objective,
     polygon,
@@ -416,12 +417,18 @@ def _path_objective(scene: Scene, cfg: Config, p: Params,
     """The incremental path objective with the config's cost. ``still``: the current is
     known to be zero everywhere, so the length objective needs no current correction (it
     would add exactly 0)."""
+    params, active = _objective_params(scene, cfg, p, still)
+    return path_objective(scene, params, waypoints=cfg.waypoints, active=active)
+
+
+def _objective_params(scene: Scene, cfg: Config, p: Params, still: bool = False):
+    """``(CostParams, active movers or None)`` of :func:`_path_objective`."""
     params = _cost_params(cfg, p)
     if still and params.objective == "length":
         params = params._replace(currents=False)
     timed = _mover_penalty_on(scene, cfg)
     active = _active_movers(scene, p) if timed else None
-    return path_objective(scene, params, waypoints=cfg.waypoints, active=active)
+    return params, active
 
 
 def _seed_is_clear(scene: Scene, buffer):
@@ -507,9 +514,13 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
 
 def _polished(scene: Scene, cfg: Config, p: Params, still: bool, x0, lo, hi):
     """The colony's best source after ``cfg.polish`` gradient steps on the path cost."""
-    dense = _path_objective(scene, cfg.replace(penalty_samples=cfg.polish_samples), p, still)
-    x, _ = _polish.polish(lambda x: dense.full(x[None])[0][0], x0, lo, hi, steps=cfg.polish,
-                          learning_rate=p.polish_rate)
+    params, active = _objective_params(
+        scene, cfg.replace(penalty_samples=cfg.polish_samples), p, still)
+
+    def cost_fn(x):
+        return gradient_cost(x, scene, params, waypoints=cfg.waypoints, active=active)
+
+    x, _ = _polish.polish(cost_fn, x0, lo, hi, steps=cfg.polish, learning_rate=p.polish_rate)
     return x
 
 
