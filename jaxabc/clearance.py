@@ -311,8 +311,12 @@ def lipschitz_clearance(path, padded, height, width, *, samples: int = 4):
       ``(..., M - 1)`` per-segment lower bounds.
     """
     a, b = path[..., :-1, :], path[..., 1:, :]
-    t = (jnp.arange(samples, dtype=path.dtype) + 0.5) / samples
-    pts = a[..., None, :] + t[:, None] * (b - a)[..., None, :]
-    d = jnp.min(point_clearance(pts, padded, height, width), -1)
+    t = (np.arange(samples, dtype=path.dtype) + 0.5) / samples
+    # One sample at a time and the minimum elementwise: XLA on CPU runs a reduction over a
+    # short last axis, fused into the work before it, several times slower.
+    d = None
+    for ti in t:
+        c = point_clearance(a + ti * (b - a), padded, height, width)
+        d = c if d is None else jnp.minimum(d, c)
     length = jnp.sqrt(jnp.sum((b - a) ** 2, -1))
     return d - length / (2 * samples)

@@ -189,7 +189,9 @@ def safe_smooth(poly, padded, height: int, width: int, margin, mode: str, *,
     f = jnp.full((k,), spread, poly.dtype)
     if mode == "none" or k == 0:
         return poly, f
-    own = jnp.asarray(owners(k, mode, order=order, samples=samples))
+    # As a 0/1 matrix: "does a bad piece shape corner i" is then one product (XLA on CPU
+    # runs the equivalent any-reduction several times slower).
+    own = jnp.asarray(owners(k, mode, order=order, samples=samples), poly.dtype)
 
     def check(path):
         # The cheap Lipschitz bound is conservative: a piece it passes is clear. The planner
@@ -200,7 +202,7 @@ def safe_smooth(poly, padded, height: int, width: int, margin, mode: str, *,
 
     for r in range(rounds):
         bad = check(curve(poly, f, mode, order=order, samples=samples))
-        hit = jnp.any(bad[:, None] & own, 0)
+        hit = (bad.astype(poly.dtype) @ own) > 0
         f = jnp.where(hit, 0.0 if r == rounds - 1 else 0.5 * f, f)
     if rounds == 0:
         return curve(poly, f, mode, order=order, samples=samples), f
