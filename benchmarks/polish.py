@@ -6,9 +6,9 @@
 Random 20x20 maps (10-30 % obstacles) of ``--seed``; for every pair ``iterations:polish``
 (colony iterations, polish steps) one batched ``solve_batch`` at the default config
 otherwise. The polish's step size was tuned on 16 maps of seed 7, and the defaults
-(``iterations=50, polish=100, polish_samples=24``) were chosen on 100 maps of seed 7 (the
-quality set of benchmarks/quality.py); the default seed here is another. Each path is
-checked independently of the library (tests/reference.py): clearance by the exact
+(``iterations=30, polish=150, polish_samples=16``; before, 50, 100 and 24) were chosen on 100
+maps of seed 7 (the quality set of benchmarks/quality.py); the default seed here is another.
+Each path is checked independently of the library (tests/reference.py): clearance by the exact
 polyline-to-box distance, length against the exact any-angle optimum. Time per scene is the
 median batch time after compilation divided by the batch size.
 

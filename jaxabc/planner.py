@@ -163,8 +163,9 @@ class Config:
         ``waypoints`` (the seed as before), :data:`SEED_TIGHTEN_ROUNDS` for ``"auto"``.
         Not applied to a seed for the time/energy objectives in a current, nor under iabc's
         mover penalty (scenes with movers).
-      iterations: ABC cycles (default 50: with the polish, more cycles buy no shorter paths
-        on 20x20 maps, ``docs/benchmarks.md``).
+      iterations: ABC cycles (default 30: with the polish, more cycles buy no shorter paths
+        on 20x20 maps; 30 cycles and 150 polish steps came out shorter than 50 and 100 on
+        the seed-7 quality set, and faster, ``docs/benchmarks.md``).
       limit: trials before a source is abandoned to a scout; ``None`` = ``S * 2K / 2``.
       smooth: ``"bspline"`` (collision-safe uniform B-spline, the paper's Advanced_sprcv),
         ``"bezier"`` (quadratic Bezier corners) or ``"none"`` (the waypoint polygon).
@@ -194,10 +195,11 @@ class Config:
         (Eq. 8-10), cells.
       mover_weight, mover_clearance, mover_horizon: iabc's moving-obstacle penalty.
       polish: gradient steps (:mod:`jaxabc.polish`) on the colony's best polygon (default
-        100); 0 = off. The polished polygon is taken when it is certified clear, else the
+        150); 0 = off. The polished polygon is taken when it is certified clear, else the
         colony's stands.
       polish_rate: initial Adam step of the polish, cells (cosine-decayed to 0).
-      polish_samples: obstacle-penalty samples per segment in the polish's cost.
+      polish_samples: obstacle-penalty samples per segment in the polish's cost (default
+        16, as many as the colony's own cost).
 
     ``guide``, ``screen_*`` and ``mover_*`` belong to iabc: under ``variant="abc"`` a value
     other than the default is rejected.
@@ -205,7 +207,7 @@ class Config:
 
     num_sources: int = 32
     waypoints: int | str = "auto"
-    iterations: int = 50
+    iterations: int = 30
     limit: int | None = None
     smooth: str = "bspline"
     bspline_order: int = 4
@@ -226,9 +228,9 @@ class Config:
     mover_weight: float = _P.mover_weight
     mover_clearance: float = _P.mover_clearance
     mover_horizon: float = _P.mover_horizon
-    polish: int = 100
+    polish: int = 150
     polish_rate: float = _P.polish_rate
-    polish_samples: int = 24
+    polish_samples: int = 16
     seed_window: int | None = None
     seed_tighten: int | None = None
 
