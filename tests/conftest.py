@@ -8,13 +8,16 @@ import tempfile
 from pathlib import Path
 
 # The suite compiles many small programs and runs each briefly, so XLA's CPU backend compiles
-# at optimisation level 0 here (about a third less compile time; the same HLO-level
-# optimisations, so the same results). Set JAXABC_TEST_XLA_O to another level to override.
+# at optimisation level 0 and without its fusion emitters here (together about half the compile
+# time of the defaults; the same HLO-level optimisations, so the same results up to rounding).
+# Set JAXABC_TEST_XLA_O to another level, or JAXABC_TEST_XLA_FUSION=true, to override.
 # Set before jax is imported, so that this process and every child process see it.
-_level = os.environ.get("JAXABC_TEST_XLA_O", "0")
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + f" --xla_backend_optimization_level={_level}").strip()
+_flags = {"xla_backend_optimization_level": os.environ.get("JAXABC_TEST_XLA_O", "0"),
+          "xla_cpu_use_fusion_emitters": os.environ.get("JAXABC_TEST_XLA_FUSION", "false")}
+for _name, _value in _flags.items():
+    if _name not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                                   + f" --{_name}={_value}").strip()
 
 import jax
 import numpy as np
@@ -36,6 +39,22 @@ if os.environ["JAX_COMPILATION_CACHE_DIR"]:
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     jax.config.update("jax_persistent_cache_min_compile_time_secs",
                       float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+
+
+# Test files run whole on one worker (``--dist loadgroup`` with one group per file), so that a
+# file's module fixtures and shapes compile once. Files that compile the same programs share a
+# group: the avoidance and hindsight doctests use the shapes of tests/test_avoidance.py and
+# tests/test_hindsight.py, and on two workers at once both would compile them.
+_SHARED_GROUPS = {f: "movers-simulation" for f in (
+    "jaxabc/avoidance.py", "tests/test_avoidance.py", "jaxabc/hindsight.py",
+    "tests/test_hindsight.py")}
+
+
+@pytest.hookimpl(tryfirst=True)  # before pytest-xdist reads the groups
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        path = item.nodeid.split("::")[0]
+        item.add_marker(pytest.mark.xdist_group(_SHARED_GROUPS.get(path, path)))
 
 
 def tiny_grid() -> np.ndarray:

@@ -9,34 +9,35 @@ import pytest
 import jaxabc
 from jaxabc import hindsight
 
-STEPS = 400
+# Shapes as in simulate_batch's doctest and tests/test_avoidance.py (a 4 x 8 grid, one mover,
+# a 2-point path, 3 keys, 2 slots, the default steps), so that the pool compiles once for all.
+KEYS = jax.random.split(jax.random.key(4), 3)
+PATH = np.array([[1.0, 1.5], [7.0, 1.5]], np.float32)
 
 
-def _channel(walker_at):
-    """A 7x20 map whose only passage is a one-cell channel (y in [3, 4], x in [4, 16]); a
-    parked random walker (speed 0) at ``walker_at``, and a constant-velocity mover in the open
-    water at the far end."""
-    g = np.ones((7, 20), bool)
-    g[1:6, :4] = False
-    g[1:6, 16:] = False
-    g[3, :] = False
-    park = jaxabc.Movers.random_walk([walker_at], step=0.0, radius=0.4, key=jax.random.key(1))
-    cv = jaxabc.Movers.constant_velocity([[18.0, 2.0]], [[0.0, 0.3]], radius=0.3)
-    return jaxabc.Scene.from_grid(g, (1.5, 3.5), (18.5, 3.5), movers=park.concat(cv))
+def _channel(walker_at, step=0.0):
+    """A 4x8 map whose only passage is a one-cell channel (y in [1, 2], x in [2, 6]) between
+    open water at both ends, with one random walker of radius 0.5 (parked when ``step`` is 0)."""
+    g = np.ones((4, 8), bool)
+    g[1:3, :2] = False
+    g[1:3, 6:] = False
+    g[2, :] = False
+    mv = jaxabc.Movers.random_walk([walker_at], step=step, radius=0.5, key=jax.random.key(1))
+    return jaxabc.Scene.from_grid(g, (1.0, 1.5), (7.0, 1.5), movers=mv)
 
 
-PATH = np.array([[1.5, 3.5], [18.5, 3.5]], np.float32)
+def _steps(runs):
+    return np.asarray(runs.usv).shape[1]
 
 
 @pytest.fixture(scope="module")
 def blocked():
-    scene = _channel([10.5, 3.5])
-    keys = jax.random.split(jax.random.key(4), 1)
-    return scene, keys, jaxabc.simulate_batch(scene, PATH, keys, steps=STEPS)
+    scene = _channel([4.0, 1.5])  # parked in the middle of the channel
+    return scene, jaxabc.simulate_batch(scene, PATH, KEYS, slots=2)
 
 
 def test_parked_walker_in_the_only_passage_ends_not_reached_without_collision(blocked):
-    scene, keys, r = blocked
+    scene, r = blocked
     assert not np.asarray(r.reached).any()
     assert not np.asarray(r.collided).any()
     # Independently: every step's separation from every mover stays above its radius.
@@ -44,27 +45,45 @@ def test_parked_walker_in_the_only_passage_ends_not_reached_without_collision(bl
     sep = np.linalg.norm(usv[:, :, None] - mov, axis=-1) - np.asarray(scene.movers.radius)
     assert sep.min() > 0
     # It waited in front of the walker instead of going back to the start.
-    assert np.all(usv[:, -1, 0] > 6.0)
-    tracks = hindsight.mover_tracks(scene, keys, steps=STEPS)
-    assert np.ptp(np.asarray(tracks)[0, :, 1, 1]) > 1.0  # the other mover moved
+    assert np.all(usv[:, -1, 0] > 2.0)
+    tracks = hindsight.mover_tracks(scene, KEYS, steps=_steps(r))
     np.testing.assert_array_equal(np.asarray(tracks), np.asarray(r.movers))  # never arrived
-    assert np.asarray(hindsight.can_get_through(scene, PATH, tracks)).tolist() == [-1]
+    assert np.asarray(hindsight.can_get_through(scene, PATH, tracks)).tolist() == [-1] * 3
+
+
+def test_mover_tracks_replay_the_random_walk_of_the_rollouts():
+    # A walker that moves, in open water: until the vehicle arrives (after which the movers
+    # freeze), the replayed tracks are the rollouts' mover positions.
+    mv = jaxabc.Movers.random_walk([[4.0, 2.5]], step=0.3, radius=0.4, key=jax.random.key(2))
+    scene = jaxabc.Scene.from_grid(np.zeros((4, 8), bool), (1.0, 1.5), (7.0, 1.5), movers=mv)
+    runs = jaxabc.simulate_batch(scene, PATH, KEYS, slots=2)
+    tracks = np.asarray(hindsight.mover_tracks(scene, KEYS, steps=_steps(runs)))
+    mov = np.asarray(runs.movers)
+    arrival = np.asarray(runs.arrival_time)
+    for b in range(len(KEYS)):
+        # Rows before the step of arrival (all rows if it never arrived).
+        n = _steps(runs) if not np.isfinite(arrival[b]) else int(arrival[b] / 0.1) - 1
+        assert n > 20
+        np.testing.assert_allclose(tracks[b, :n], mov[b, :n], atol=1e-5)
+        assert np.ptp(tracks[b, :n, 0], axis=0).sum() > 0.5  # it did move
 
 
 def test_hindsight_finds_a_way_once_the_walker_is_elsewhere(blocked):
-    scene, keys, _ = blocked
-    tracks = np.array(hindsight.mover_tracks(scene, keys, steps=STEPS))
-    tracks[:, :, 0] = [2.0, 1.5]  # the walker parked in the open water at the start instead
+    scene, r = blocked
+    tracks = np.array(hindsight.mover_tracks(scene, KEYS, steps=_steps(r)))
+    tracks[:, :, 0] = [1.0, 2.6]  # the walker parked in the open water at the start instead
     first = np.asarray(hindsight.can_get_through(scene, PATH, tracks))
     # At fast_factor (rounded down to whole corridor samples): no sooner than the length
     # over 1.5 and sooner than at the nominal speed.
-    assert 0 <= first[0] and np.floor(17.0 / 0.15) <= first[0] + 1 < 170
-    # Asked for 5 cells to spare, the mover near the goal blocks every way.
-    assert np.asarray(hindsight.can_get_through(scene, PATH, tracks, spare=5.0)).tolist() == [-1]
+    assert np.all(np.floor(6.0 / 0.15) <= first + 1) and np.all(first + 1 < 60)
+    # Asked for 5 cells to spare, the walker next to the start blocks every way.
+    assert np.asarray(hindsight.can_get_through(scene, PATH, tracks, spare=5.0)).tolist() \
+        == [-1] * 3
 
 
 def test_hindsight_rejects_bad_input(blocked):
-    scene, keys, _ = blocked
+    scene, _ = blocked
+    keys = KEYS
     path = PATH
     with pytest.raises(ValueError, match="tracks"):
         hindsight.can_get_through(scene, path, np.zeros((1, 5, 3, 2), np.float32))
