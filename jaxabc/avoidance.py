@@ -891,6 +891,26 @@ def _is_concrete(x):
     return not isinstance(x, jax.core.Tracer)
 
 
+def check_simulate_args(scene, result, *, dt: float = 0.1, steps: int | None = None,
+                        params: AvoidParams | None = None):
+    """Validates the arguments of :func:`simulate` (in Python, before anything is traced).
+
+    Returns the path as an array; raises the ``ValueError`` that :func:`simulate` would, naming
+    the argument (``scene``, ``result``, ``dt``, ``steps`` or ``params``).
+
+    Examples:
+      >>> import numpy as np, jaxabc
+      >>> sc = jaxabc.Scene.from_grid(np.zeros((4, 8), bool), (1.0, 2.0), (7.0, 2.0))
+      >>> check_simulate_args(sc, [[1.0, 2.0], [7.0, 2.0]]).shape
+      (2, 2)
+      >>> check_simulate_args(sc, [[1.0, 2.0], [7.0, 2.0]], dt=0)
+      Traceback (most recent call last):
+      ...
+      ValueError: dt: must be a finite number > 0, got 0
+    """
+    return _check(scene, result, dt, steps, AvoidParams() if params is None else params)
+
+
 def _check(scene, path, dt, steps, params):
     """Validates simulate's arguments in Python; returns the path as an array."""
     if not hasattr(scene, "grid") or not hasattr(scene, "movers"):

@@ -118,15 +118,15 @@ def _info(args, *lines):
 
 def _num(x):
     """A float32 as the shortest decimal that reads back to it; inf/nan as null."""
-    from jaxabc.formats import _num as num
+    from jaxabc.formats import json_number
 
-    return num(x)
+    return json_number(x)
 
 
 def _nums(a):
-    from jaxabc.formats import _nums as nums
+    from jaxabc.formats import json_numbers
 
-    return nums(a)
+    return json_numbers(a)
 
 
 def _fmt(x, unit=""):

@@ -61,7 +61,8 @@ SCENE_FORMAT = "jaxabc-scene"
 RESULT_FORMAT = "jaxabc-result"
 VERSION = 1
 
-__all__ = ["SCENE_FORMAT", "RESULT_FORMAT", "VERSION", "read_grid", "read_image", "save_scene",
+__all__ = ["SCENE_FORMAT", "RESULT_FORMAT", "VERSION", "json_number", "json_numbers",
+           "read_grid", "read_image", "save_scene",
            "load_scene", "scene_to_dict", "scene_from_dict", "save_result", "load_result",
            "result_to_dict", "load_config", "config_to_dict", "config_from_dict"]
 
@@ -154,19 +155,35 @@ def read_grid(path) -> np.ndarray:
 # numbers
 
 
-def _num(x) -> float | None:
-    """float32 value as the shortest decimal that reads back to it; inf/nan as None."""
+def json_number(x) -> float | None:
+    """A float32 value as the shortest decimal that reads back to it; inf and nan as None.
+
+    The numbers of the scene and result files are written this way.
+
+    Examples:
+      >>> json_number(0.1), json_number(float("inf"))
+      (0.1, None)
+    """
     v = np.float32(x)
     if not np.isfinite(v):
         return None
     return float(str(v))
 
 
-def _nums(a) -> list:
+def json_numbers(a):
+    """:func:`json_number` of every element of ``a``, as nested lists (a number for a scalar).
+
+    Examples:
+      >>> json_numbers([[1.5, float("nan")], [2.0, 1 / 3]])
+      [[1.5, None], [2.0, 0.33333334]]
+    """
     a = np.asarray(a, np.float32)
     if a.ndim == 0:
-        return _num(a)
-    return [_nums(b) for b in a]
+        return json_number(a)
+    return [json_numbers(b) for b in a]
+
+
+_num, _nums = json_number, json_numbers
 
 
 def _field_float(d, name, where, *, default=None, finite=True, allow_null=False):

@@ -181,7 +181,7 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
       [-1]
     """
     params = _av.AvoidParams() if params is None else params
-    p = _av._check(scene, path, dt, 1, params)
+    p = _av.check_simulate_args(scene, path, dt=dt, steps=1, params=params)
     if np.any(np.asarray(scene.current) != 0):
         raise ValueError("scene: can_get_through supports scenes without a current only")
     tracks = jnp.asarray(tracks)

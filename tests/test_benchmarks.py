@@ -1,6 +1,6 @@
-"""The benchmark scripts cannot rot: every library name they use exists and is public, and
-the throughput script (the one that takes the colony apart) runs end to end at tiny
-sizes."""
+"""The benchmark scripts cannot rot: every library name they use exists and is public (and no
+library module uses a private name of another), and the throughput script (the one that takes
+the colony apart) runs end to end at tiny sizes."""
 
 from __future__ import annotations
 
@@ -28,10 +28,14 @@ def _library_names(tree):
         elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("jaxabc"):
             mod = importlib.import_module(node.module)
             for a in node.names:
-                if a.name.startswith("_"):
+                if a.name.startswith("_") and not a.name.startswith("__"):
                     raise AssertionError(f"imports the private name {node.module}.{a.name}")
                 names[a.asname or a.name] = getattr(mod, a.name)
     return names
+
+
+# The public methods of named tuples (Scene, Result, ...) start with an underscore.
+_NAMEDTUPLE = {"_fields", "_replace", "_asdict", "_make", "_field_defaults"}
 
 
 def _chain(node):
@@ -56,7 +60,7 @@ def _problems(source):
             continue
         obj = names[ch[0]]
         for attr in ch[1]:
-            if attr.startswith("_") and not attr.startswith("__"):
+            if attr.startswith("_") and not attr.startswith("__") and attr not in _NAMEDTUPLE:
                 bad.append(f"line {node.lineno}: private {'.'.join([ch[0], *ch[1]])}")
                 break
             if not hasattr(obj, attr):
@@ -71,6 +75,14 @@ def _problems(source):
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
 def test_benchmark_uses_only_public_names_that_exist(script):
     assert not _problems(script.read_text())
+
+
+LIBRARY = sorted((Path(jaxabc.__file__).parent).glob("*.py"))
+
+
+@pytest.mark.parametrize("module", LIBRARY, ids=lambda p: p.name)
+def test_library_modules_use_no_private_name_of_another_module(module):
+    assert not _problems(module.read_text())
 
 
 def test_name_check_finds_private_and_missing_names():
