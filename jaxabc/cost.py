@@ -448,6 +448,10 @@ def path_cost(waypoints, scene: Scene, params: CostParams | None = None):
       >>> bool(jaxabc.path_cost(w, scene) > jnp.linalg.norm(scene.goal - scene.start))
       True
     """
+    if hasattr(waypoints, "grid"):
+        raise TypeError("waypoints: got a Scene; the order is path_cost(waypoints, scene)")
+    if not hasattr(scene, "grid"):
+        raise TypeError(f"scene: expected a jaxabc.Scene, got {type(scene).__name__}")
     w = jnp.asarray(waypoints, jnp.result_type(float))
     if w.ndim < 2 or w.shape[-1] != 2:
         raise ValueError(f"waypoints: expected (K, 2) (or (..., K, 2)) interior waypoints, got "

@@ -195,6 +195,14 @@ def test_path_cost_names_bad_waypoint_shapes(shape):
         path_cost(jnp.ones(shape), scene)
 
 
+def test_path_cost_names_swapped_or_wrong_arguments():
+    scene = jaxabc.scenes.paper(1)
+    with pytest.raises(TypeError, match=r"^waypoints: got a Scene"):
+        path_cost(scene, jnp.ones((4, 2)))
+    with pytest.raises(TypeError, match=r"^scene: expected a jaxabc.Scene, got dict"):
+        path_cost(jnp.ones((4, 2)), {})
+
+
 # --------------------------------------------------------------------------------------------
 # The mover penalty (closed form)
 # --------------------------------------------------------------------------------------------
