@@ -30,6 +30,9 @@ def sections(quick: bool, peers_python: str | None):
     return [
         ("throughput", "Throughput and where the time goes", "throughput.py",
          ["--batch", "32", "--repeats", "2"] if q else ["--repeats", "3"]),
+        ("xla_flags", "XLA compiler options on the CPU: the planner's against XLA's defaults",
+         "xla_flags.py", ["--batch", "16", "--large", "2", "--rollouts", "50", "--rounds", "1",
+                          "--repeats", "1"] if q else []),
         ("quality", "Path quality against exact references", "quality.py",
          ["--random", "20"] if q else []),
         ("compare", "Side by side with revision 44fd291 (before the settings split and "

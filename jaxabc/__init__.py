@@ -15,6 +15,7 @@ from jaxabc import (
     progress,
     scenes,
     smooth,
+    xlaflags,
 )
 from jaxabc.avoidance import AvoidParams, Rollout, simulate, simulate_batch
 from jaxabc.cost import CostParams, path_cost, path_length
@@ -78,5 +79,6 @@ __all__ = [
     "solve_batch",
     "stack_scenes",
     "travel_time",
+    "xlaflags",
     "xy_to_serial",
 ]

@@ -31,6 +31,7 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from jaxabc import progress as _progress
+from jaxabc import xlaflags
 
 # Scenes per device in one compiled call. On 2 CPU cores a batch of 256 20x20 scenes runs
 # at full speed per scene while larger single calls get slower per scene; accelerators want
@@ -109,12 +110,13 @@ def _compiled(fn: Callable, static: tuple, mesh: Mesh | None, num_shared: int = 
     def f(batch, keys, *shared):
         return fn(batch, keys, *shared, *static)
 
+    opts = xlaflags.compiler_options()
     if mesh is None:
-        return jax.jit(f)
+        return jax.jit(f, compiler_options=opts)
     spec = P(AXIS)
     # Shared arguments (the planner's numbers) are replicated on every device.
     return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=(spec, spec) + (P(),) * num_shared,
-                                 out_specs=spec, check_vma=False))
+                                 out_specs=spec, check_vma=False), compiler_options=opts)
 
 
 def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = (),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, NamedTuple
 
@@ -10,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxabc import batching, clearance, colony, currents, gridsearch, movers, smooth
+from jaxabc import batching, clearance, colony, currents, gridsearch, movers, smooth, xlaflags
 from jaxabc import polish as _polish
 from jaxabc.cost import (
     OBJECTIVES,
@@ -621,7 +622,9 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     )
 
 
-_solve_jit = jax.jit(_solve, static_argnums=(3, 4))
+@functools.cache
+def _solve_jit():
+    return jax.jit(_solve, static_argnums=(3, 4), compiler_options=xlaflags.compiler_options())
 
 
 def waypoints_for(anchors: int) -> int:
@@ -657,7 +660,10 @@ def _route_and_anchors(scene: Scene, buffer, window: int, mode: str = "length",
     return (route, idx), jnp.where(route[2], need, 0)
 
 
-_route_and_anchors_jit = jax.jit(_route_and_anchors, static_argnums=(2, 3))
+@functools.cache
+def _route_and_anchors_jit():
+    return jax.jit(_route_and_anchors, static_argnums=(2, 3),
+                   compiler_options=xlaflags.compiler_options())
 
 
 def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
@@ -691,7 +697,7 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
                                          static=(config.window, mode), chunk=chunk,
                                          devices=devices)
     else:
-        route, need = _route_and_anchors_jit(scenes, buffer, config.window, mode, crab)
+        route, need = _route_and_anchors_jit()(scenes, buffer, config.window, mode, crab)
     k = waypoints_for(int(jnp.max(need)))
     return config.replace(waypoints=k, seed_window=config.window,
                           seed_tighten=config.tighten_rounds), route
@@ -848,7 +854,7 @@ def solve(scene: Scene, *, key=None, config: Config | None = None,
     params = _check_params(params, config)
     key = jax.random.key(0) if key is None else _check_key(key)
     route, anchors = _seed_args(seed, params, config)
-    return _solve_jit(scene, key, params, config.structure, _still_water(scene), route,
+    return _solve_jit()(scene, key, params, config.structure, _still_water(scene), route,
                       anchors)
 
 
