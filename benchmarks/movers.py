@@ -88,6 +88,11 @@ def independent_check(scene, runs, dt):
             float(np.mean((sep < 0) == np.asarray(runs.collided))))
 
 
+def _pct(x) -> str:
+    """A share as a percentage; "-" where it is undefined (no rollout counted)."""
+    return "-" if not np.isfinite(x) else f"{100 * x:.1f} %"
+
+
 def speed(args, emit):
     old = _baseline(args.baseline)
     keys = jax.random.split(jax.random.key(2024), args.speed_rollouts)
@@ -324,7 +329,7 @@ def suite(args, emit):
                 "success on winnable (spare 0 / 0.1)"],
                [[r[0], r[1], r[2], r[3], f"{100 * r[4]:.1f} %", f"{100 * r[5]:.1f} %",
                  f"{100 * r[6]:.1f} %", f"{100 * r[7]:.1f} % / {100 * r[8]:.1f} %",
-                 f"{100 * r[9]:.1f} % / {100 * r[10]:.1f} %"] for r in worst]))
+                 f"{_pct(r[9])} / {_pct(r[10])}"] for r in worst]))
     emit("")
     which = ("HELD_OUT_SEEDS, never used for tuning" if args.suite == "held-out"
              else "TUNING_SEEDS, used for tuning the avoidance")
@@ -335,7 +340,8 @@ def suite(args, emit):
          "movers' future, no acceleration limit) that reaches the goal within the rollout's "
          "steps, at every step at least spare beyond every mover's radius; only the "
          "rollouts that did not succeed are searched (a success is winnable). 'worst scene' "
-         "etc. of a winnable row are over the scenes with a winnable rollout. Scenes: "
+         "etc. of a winnable row are over the scenes with a winnable rollout ('-' in the "
+         "last column: none of the scene's rollouts was winnable). Scenes: "
          f"jaxabc.scenes.random_movers(jax.random.key(seed), {tuple(args.shape)}); seeds: "
          f"{which}, {len(seeds)} of them ({seeds[0]}..{seeds[-1]}). Plans: jaxabc.solve, "
          f"default Config. Wall time of the suite: {wall:.0f} s, of which the hindsight "
