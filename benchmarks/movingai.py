@@ -165,12 +165,15 @@ def profile(name, grid, scen, cfg, margin, seed, repeats):
         return gridsearch.anchor_indices(r, seed_is_clear(s), window=win,
                                          samples=4 * win, max_anchors=planner.SEED_ANCHORS)
 
-    routes = jax.jit(jax.vmap(route))(scenes)[0]
+    def jit(f):  # with the planner's compiler options, as solve_batch compiles
+        return jax.jit(f, compiler_options=jaxabc.xlaflags.compiler_options())
+
+    routes = jit(jax.vmap(route))(scenes)[0]
     stages = [
-        ("distance field (Gauss-Seidel sweeps)", jax.jit(jax.vmap(field)), (scenes,)),
-        ("grid route (field + walk to the goal)", jax.jit(jax.vmap(route)), (scenes,)),
+        ("distance field (Gauss-Seidel sweeps)", jit(jax.vmap(field)), (scenes,)),
+        ("grid route (field + walk to the goal)", jit(jax.vmap(route)), (scenes,)),
         ("line-of-sight anchors (greedy, window "
-         f"{win}, {4 * win} samples per chord)", jax.jit(jax.vmap(anchors)), (scenes, routes)),
+         f"{win}, {4 * win} samples per chord)", jit(jax.vmap(anchors)), (scenes, routes)),
         ("sizing: route + anchors (size_config)",
          lambda s: jaxabc.size_config(s, cfg), (scenes,)),
         (f"solve_batch, all stages (K = {sized.waypoints})",
