@@ -23,6 +23,14 @@ def timed(fn, *args, repeats: int = 5):
     return first, statistics.median(runs), out
 
 
+def jit(fn, **kwargs):
+    """``jax.jit`` with the planner's compiler options (jaxabc.xlaflags), so that a stage
+    timed on its own compiles as it does inside ``solve_batch``."""
+    import jaxabc
+
+    return jax.jit(fn, compiler_options=jaxabc.xlaflags.compiler_options(), **kwargs)
+
+
 def overrides(args) -> dict:
     """``Config`` fields given on the command line (``--sources``, ``--waypoints``,
     ``--iterations``, ``--polish`` where the script has it; None = the default)."""

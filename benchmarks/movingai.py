@@ -165,9 +165,7 @@ def profile(name, grid, scen, cfg, margin, seed, repeats):
         return gridsearch.anchor_indices(r, seed_is_clear(s), window=win,
                                          samples=4 * win, max_anchors=planner.SEED_ANCHORS)
 
-    def jit(f):  # with the planner's compiler options, as solve_batch compiles
-        return jax.jit(f, compiler_options=jaxabc.xlaflags.compiler_options())
-
+    jit = _util.jit  # with the planner's compiler options, as solve_batch compiles
     routes = jit(jax.vmap(route))(scenes)[0]
     stages = [
         ("distance field (Gauss-Seidel sweeps)", jit(jax.vmap(field)), (scenes,)),

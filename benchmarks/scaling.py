@@ -72,7 +72,7 @@ def run_point(spec: dict, repeats: int, pool: int) -> dict:
 
     base = rss_mib()
     t0 = time.perf_counter()
-    compiled = jax.jit(lambda s, k: jaxabc.solve_batch(s, k, cfg)).lower(scenes, keys).compile()
+    compiled = _util.jit(lambda s, k: jaxabc.solve_batch(s, k, cfg)).lower(scenes, keys).compile()
     compile_s = time.perf_counter() - t0
     after_compile = rss_mib()
     warm, med, res = _util.timed(compiled, scenes, keys, repeats=repeats)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _util  # noqa: E402
@@ -75,7 +76,7 @@ def main():
 
     def colony_loop(make_objective):
         """The planner's colony loop (ask/tell rounds) on each scene, from uniform sources."""
-        @jax.jit
+        @_util.jit
         def go(scenes, keys):
             def one(scene, k):
                 ob = make_objective(scene)
@@ -94,7 +95,7 @@ def main():
     _, book, _ = _util.timed(
         colony_loop(lambda scene: trivial), scenes, keys, repeats=args.repeats)
 
-    @jax.jit
+    @_util.jit
     def rng_only(keys):
         def one(k):
             def body(c, kk):
@@ -218,25 +219,27 @@ def _fixed_stages(scenes, keys, cfg, repeats):
                                                       samples=4 * win)
 
     out = []
-    _, t, routes = _util.timed(jax.jit(jax.vmap(route)), scenes, repeats=repeats)
+    _, t, routes = _util.timed(_util.jit(jax.vmap(route)), scenes, repeats=repeats)
     out.append(("grid route and anchor count (sizing K)", t))
 
     def seed(s, r):
         return polygon(jaxabc.gridsearch.string_pull(r, is_clear(s), k, window=win,
                                                      samples=4 * win), s)
 
-    _, t, polys = _util.timed(jax.jit(jax.vmap(seed)), scenes, routes[0], repeats=repeats)
+    _, t, polys = _util.timed(_util.jit(jax.vmap(seed)), scenes, routes[0], repeats=repeats)
     out.append(("seeding: string pulling of the grid route", t))
 
-    still = planner._still_water(scenes)
+    # As the planner does in still water: the time is the length over the speed.
+    still = not np.any(np.asarray(scenes.current))
 
     def cert(s, q):
         h, w = s.shape
         extra = planner.certify_points(s.shape)
         return (clearance.certify_fast(q, clearance.pad_blocked(s.grid), h, w, extra),
-                planner._travel_time(q, s, extra, crab, still))
+                jaxabc.path_length(q) / s.usv_speed if still
+                else jaxabc.currents.travel_time(q, s, max_crab=crab, extra=extra))
 
-    _, t, _ = _util.timed(jax.jit(jax.vmap(cert)), scenes, polys, repeats=repeats)
+    _, t, _ = _util.timed(_util.jit(jax.vmap(cert)), scenes, polys, repeats=repeats)
     out.append(("certify one candidate polygon (clearance and sailability)", t))
 
     def smoothed(s, q):
@@ -246,9 +249,9 @@ def _fixed_stages(scenes, keys, cfg, repeats):
                                   rounds=cfg.smooth_rounds, order=cfg.bspline_order,
                                   samples=cfg.smooth_samples)[0]
 
-    _, t, paths = _util.timed(jax.jit(jax.vmap(smoothed)), scenes, polys, repeats=repeats)
+    _, t, paths = _util.timed(_util.jit(jax.vmap(smoothed)), scenes, polys, repeats=repeats)
     out.append((f"collision-safe smoothing ({cfg.smooth}, {cfg.smooth_rounds} rounds)", t))
-    _, t, _ = _util.timed(jax.jit(jax.vmap(cert)), scenes, paths, repeats=repeats)
+    _, t, _ = _util.timed(_util.jit(jax.vmap(cert)), scenes, paths, repeats=repeats)
     out.append(("certify the smoothed path (clearance and travel time)", t))
     if cfg.polish:
         cp = cfg.replace(penalty_samples=cfg.polish_samples).cost_params
@@ -263,7 +266,7 @@ def _fixed_stages(scenes, keys, cfg, repeats):
                 q[1:-1].reshape(-1), lo, hi, steps=cfg.polish,
                 learning_rate=cfg.polish_rate)[0]
 
-        _, t, _ = _util.timed(jax.jit(jax.vmap(polished)), scenes, polys, repeats=repeats)
+        _, t, _ = _util.timed(_util.jit(jax.vmap(polished)), scenes, polys, repeats=repeats)
         out.append(("polish", t))
     return out
 
