@@ -154,15 +154,20 @@ def test_iabc_solves_paper_scenes_feasibly(iabc_paper):
 
 def test_still_water_shortcut_changes_nothing(small_cfg, key):
     """solve() drops iabc's current correction when the current is zero everywhere (it adds
-    exactly 0 there); a traced scene (inside vmap) keeps it. Both give the same bits."""
+    exactly 0 there) and takes the travel time as length / speed; a traced scene (inside
+    vmap) keeps both. They give the same bits, but for the travel time's rounding."""
     cfg = small_cfg.replace(variant="iabc")
     scene = jaxabc.scenes.paper(2)
     alone = _np(jaxabc.solve(scene, key=key, config=cfg))
     traced = _np(jax.vmap(lambda s: jaxabc.solve(s, key=key, config=cfg))(
         jaxabc.stack_scenes([scene])))
-    for a, b in zip(jax.tree_util.tree_leaves(alone), jax.tree_util.tree_leaves(traced),
-                    strict=True):
-        np.testing.assert_array_equal(a, b[0])
+    for name in alone._fields:
+        a, b = getattr(alone, name), getattr(traced, name)[0]
+        if name == "travel_time":
+            np.testing.assert_allclose(a, b, rtol=1e-6)
+            np.testing.assert_allclose(a, alone.length / float(scene.usv_speed), rtol=1e-7)
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=name)
 
 
 def test_iabc_counts_evaluations_like_abc(iabc_paper, small_cfg, key):
