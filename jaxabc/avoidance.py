@@ -281,13 +281,46 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
     Returns:
       ``(A,)`` separations for the actions of :func:`_actions` (``inf`` with no live mover).
     """
+    tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params)
+    return reduce(_approach(qx, qy, tau_np, tau, track, movers, params))
+
+
+def separation_of(track, vehicle: Vehicle, movers: MoverView, index, params: AvoidParams):
+    """Entry ``index`` (an index into :func:`_actions`, traced) of :func:`separations`,
+    computed for that one action alone (about ``1 / A`` of the work; the same arithmetic, so
+    the same value up to floating-point noise).
+
+    Returns:
+      ``()`` the worst predicted approach of that action (``inf`` with no live mover).
+    """
+    _, ks, sides = _actions(params)
+    ka = jnp.asarray(ks)[index]
+    sa = jnp.asarray(sides)[index]
+    tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params, ka, sa)
+    return reduce(_approach(qx, qy, tau_np, tau, track, movers, params))[0]
+
+
+def _tracks(track, vehicle: Vehicle, params: AvoidParams, ka=None, sa=None):
+    """The vehicle's predicted positions for :func:`separations`: every (action, fallback)
+    pair, or with ``ka, sa`` (an action's speed factor and side, traced scalars) that action's
+    fallbacks alone.
+
+    The distance along the path depends only on the action's speed factor (few distinct
+    values) and the fallback's (three), the lateral offset only on the action's side (three)
+    and the fallback's (three); the positions are computed on the grid of those four (the path
+    looked up once per distinct distance, the rest by broadcasting), which holds every pair.
+
+    Returns:
+      ``(tau_np, tau, qx, qy, reduce)``: the sample times (NumPy and ``(n_tau,)``), the
+      positions on the grid, each ``(n_tau, G)``, and ``reduce``, which maps a ``(G,)`` worst
+      approach per grid point to the ``(A,)`` worst over each action's fallbacks (``(1,)``
+      for one action).
+    """
     sigma, offset, k_now, s_nom, v0 = (vehicle.sigma, vehicle.offset, vehicle.k, vehicle.s_nom,
                                        vehicle.v0)
-    m, vm, radius, live = movers.pos, movers.vel, movers.radius, movers.live
-    walk, speed = movers.walk, movers.speed
     _, ks, sides = _actions(params)
     fb = _fallbacks(params)
-    n_a, n_f, n_tau = ks.shape[0], fb.shape[0], params.samples
+    n_tau = params.samples
     dt = params.horizon / (n_tau - 1)
     tau_np = dt * np.arange(n_tau)
     tau = jnp.asarray(tau_np, jnp.float32)
@@ -301,23 +334,59 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
         xc = x0 + jnp.clip(first - x0, -r * tc, r * tc)
         return xc + jnp.clip(then - xc, -r * t2, r * t2)
 
-    # (action, fallback) pairs: the distance along the path depends on the action's speed
-    # factor (few distinct values) and the fallback, the lateral offset on the action's side
-    # (three values) and the fallback; both are computed on those small grids and expanded to
-    # the actions by static slices.
-    ka, ka_idx = np.unique(ks, return_inverse=True)
-    sa, sa_idx = np.unique(sides, return_inverse=True)
-    k = ramp(k_now, ka[:, None], ks[fb][None, :], rate)  # (n_tau, speeds, F)
-    off = ramp(offset, params.aside_offset * sa[:, None], params.aside_offset * sides[fb][None],
-               params.aside_speed)  # (n_tau, sides, F)
+    kf, kf_idx = np.unique(ks[fb], return_inverse=True)
+    sf, sf_idx = np.unique(sides[fb], return_inverse=True)
+    if ka is not None:  # one action: a single speed factor and side
+        ka, ka_idx = ka[None], np.zeros(1, np.int64)
+        sa, sa_idx = sa[None], np.zeros(1, np.int64)
+    else:
+        ka, ka_idx = np.unique(ks, return_inverse=True)
+        sa, sa_idx = np.unique(sides, return_inverse=True)
+    k = ramp(k_now, ka[:, None], kf[None, :], rate)  # (n_tau, speeds, fallback speeds)
+    off = ramp(offset, params.aside_offset * sa[:, None], params.aside_offset * sf[None],
+               params.aside_speed)  # (n_tau, sides, fallback sides)
     dist = jnp.concatenate([jnp.zeros((1,) + k.shape[1:]),
                             jnp.cumsum(0.5 * (k[1:] + k[:-1]) * s_nom * dt, 0)], 0)
     if isinstance(track, Corridor):
-        qx, qy = track.track_grid(sigma + dist, off, ka_idx.reshape(-1), sa_idx.reshape(-1))
+        qx, qy = track.track_product(sigma + dist, off)
     else:
-        qx, qy = track(sigma + _expand(dist, ka_idx.reshape(-1)),
-                       _expand(off, sa_idx.reshape(-1)))
-    qx, qy = qx.reshape(n_tau, n_a * n_f), qy.reshape(n_tau, n_a * n_f)  # action-major
+        grid = (n_tau, k.shape[1], off.shape[1], k.shape[2], off.shape[2])
+        qx, qy = track(jnp.broadcast_to((sigma + dist)[:, :, None, :, None], grid),
+                       jnp.broadcast_to(off[:, None, :, None, :], grid))
+    g = qx.shape[1:]  # (speeds, sides, fallback speeds, fallback sides)
+    # Joined from slices of the speeds: XLA then computes the positions once instead of again
+    # in every use below (per mover, per sample pair).
+    qx, qy = (jnp.concatenate([a[:, i].reshape(n_tau, -1) for i in range(g[0])], 1)
+              for a in (qx, qy))
+    ka_idx, sa_idx = ka_idx.reshape(-1), sa_idx.reshape(-1)
+    kf_idx, sf_idx = kf_idx.reshape(-1), sf_idx.reshape(-1)
+    every = len(set(zip(kf_idx.tolist(), sf_idx.tolist(), strict=True))) == g[2] * g[3]
+
+    def reduce(w):
+        if every:  # the fallbacks are the whole (speed, side) grid: the worst over it
+            best = jnp.max(w.reshape(g[0] * g[1], g[2] * g[3]), 1)
+            return _take(best, ka_idx * g[1] + sa_idx)
+        pairs = ((ka_idx[:, None] * g[1] + sa_idx[:, None]) * g[2] + kf_idx[None]) * g[3]
+        return jnp.max(w[pairs + sf_idx[None]], 1)
+
+    return tau_np, tau, qx, qy, reduce
+
+
+def _take(x, idx):
+    """``x[idx]`` for a 1-d ``x`` and a static index array, as slices (see :func:`_expand`)."""
+    return _expand(x[None], np.asarray(idx))[0]
+
+
+def _approach(qx, qy, tau_np, tau, track, movers: MoverView, params: AvoidParams):
+    """Worst approach (minus radius) of the movers to the vehicle's predicted positions
+    ``qx, qy`` (``(n_tau, P)``) over the samples and between them (:func:`separations`).
+
+    Returns:
+      ``(P,)`` (``inf`` with no live mover).
+    """
+    m, vm, radius, live = movers.pos, movers.vel, movers.radius, movers.live
+    walk, speed = movers.walk, movers.speed
+    dt = params.horizon / (params.samples - 1)
     # Movers' hypotheses on a middle axis: (M * H, 1); x and y kept apart.
     if params.worst_case:
         hx = jnp.where(walk, 0.0, vm[:, 0])  # (M,)
@@ -362,9 +431,7 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
     between = 0.5 * (sep[1:] + sep[:-1] - dq - dm)
     sep = jnp.minimum(_lead_min(sep), _lead_min(between))  # (M*H, A*F)
     sep = jnp.where(ok[col], sep, jnp.inf)
-    worst = _lead_min(sep).reshape(n_a, n_f)
-    return jnp.max(worst, 1)
-
+    return _lead_min(sep)
 
 
 def _lead_min(x):
@@ -496,6 +563,36 @@ def choose(obs: Observation, track, params: AvoidParams) -> Action:
                   jnp.where(ok, rule_idx, best).astype(jnp.int32))
 
 
+def rule_check(obs: Observation, track, params: AvoidParams):
+    """The first half of :func:`choose`: the paper's rule and whether it keeps ``buffer``,
+    with the prediction computed for that rule's action alone (:func:`separation_of`).
+
+    Returns:
+      ``(action, ok)``: where ``ok``, ``action`` is what :func:`choose` returns (the rule acts);
+      otherwise :func:`choose` has to weigh every candidate action.
+    """
+    veh, mv = obs.vehicle, obs.movers
+    rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius, mv.live,
+                        obs.room_left, obs.room_right, params)
+    side = jnp.where(rule == ASIDE, side, 0.0)
+    codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
+    # The one candidate action with the rule's code, default speed factor and side.
+    match = (codes == rule) & (ks == _action_factor(codes, params)) & (sides == side)
+    idx = jnp.argmax(match).astype(jnp.int32)
+    sep = separation_of(track, veh, mv._replace(live=near_mask(obs, params)), idx, params)
+    dtype = veh.s_nom.dtype
+    act = Action(rule.astype(jnp.int32), _action_factor(rule, params).astype(dtype),
+                 side.astype(dtype), idx)
+    return act, sep >= params.buffer
+
+
+def checked_choose(obs: Observation, track, params: AvoidParams) -> Action:
+    """:func:`choose`, computing the prediction of every candidate action only when the
+    rule's own action does not keep ``buffer`` (:func:`rule_check`)."""
+    act, ok = rule_check(obs, track, params)
+    return jax.lax.cond(ok, lambda o: act, lambda o: choose(o, track, params), obs)
+
+
 def decide_safe(p, e, s_nom, k_now, m, vm, radius, live, walk, speed, room_left, room_right,
                 track, sigma, offset, v0, prev, params: AvoidParams):
     """:func:`choose` with the observation's fields as positional arguments (kept for
@@ -597,39 +694,75 @@ class Corridor(NamedTuple):
         return (self.gx[i0] + f * (self.gx[i1] - self.gx[i0]) + o * self.nx[i0],
                 self.gy[i0] + f * (self.gy[i1] - self.gy[i0]) + o * self.ny[i0])
 
-    def track_grid(self, sig, off, si, oi):
-        """``track(sig[:, si], off[:, oi])`` for ``(n, a, f)`` and ``(n, b, f)`` arrays and
-        static index arrays ``si, oi`` (``(p,)``), with the path looked up once per ``sig``.
+    def track_grid(self, sig, off, si, oi, sf=None, of=None):
+        """``track(sig[:, si][:, :, sf], off[:, oi][:, :, of])`` for ``(n, a, f)`` and
+        ``(n, b, g)`` arrays and static index arrays ``si, oi`` (``(p,)``) and ``sf, of``
+        (``(q,)``; default: all of ``f``, ``g``), with the path looked up once per ``sig``.
 
         Returns:
-          ``(x, y)``, each ``(n, p, f)``.
+          ``(x, y)``, each ``(n, p, q)``.
         """
+        def grow(x):
+            return _expand(_expand(x, sf, 2) if sf is not None else x, si)
+
         i0, i1, f = self.sample(sig)
-        left = _expand(jnp.minimum(self.room_l[i0], self.room_l[i1]), si)
-        right = _expand(jnp.minimum(self.room_r[i0], self.room_r[i1]), si)
-        o = jnp.clip(_expand(off, oi), -right, left)
-        bx = _expand(self.gx[i0] + f * (self.gx[i1] - self.gx[i0]), si)
-        by = _expand(self.gy[i0] + f * (self.gy[i1] - self.gy[i0]), si)
-        return bx + o * _expand(self.nx[i0], si), by + o * _expand(self.ny[i0], si)
+        # One lookup of every table per sample index (the tables side by side).
+        tab = jnp.stack([self.gx, self.gy, self.nx, self.ny, self.room_l, self.room_r], -1)
+        a, b = tab[i0], tab[i1]
+        left = grow(jnp.minimum(a[..., 4], b[..., 4]))
+        right = grow(jnp.minimum(a[..., 5], b[..., 5]))
+        o = jnp.clip(_expand(_expand(off, of, 2) if of is not None else off, oi), -right, left)
+        bx = grow(a[..., 0] + f * (b[..., 0] - a[..., 0]))
+        by = grow(a[..., 1] + f * (b[..., 1] - a[..., 1]))
+        return bx + o * grow(a[..., 2]), by + o * grow(a[..., 3])
 
 
-def _expand(x, idx):
-    """``x[:, idx]`` for a static index array, built from slices and broadcasts of runs of
-    consecutive or repeated indices (XLA runs those far faster than a gather)."""
+    def track_product(self, sig, off):
+        """``track`` on every combination of ``sig (n, a, b)`` and ``off (n, c, d)``, with the
+        path looked up once per ``sig``.
+
+        Returns:
+          ``(x, y)``, each ``(n, a, c, b, d)``: the position at ``sig[:, i, j]`` and
+          ``off[:, k, l]`` at ``[:, i, k, j, l]``.
+        """
+        def grow(x):
+            return x[:, :, None, :, None]
+
+        i0, i1, f = self.sample(sig)
+        # One lookup of every table per sample index (the tables side by side).
+        tab = jnp.stack([self.gx, self.gy, self.nx, self.ny, self.room_l, self.room_r], -1)
+        a, b = tab[i0], tab[i1]
+        left = grow(jnp.minimum(a[..., 4], b[..., 4]))
+        right = grow(jnp.minimum(a[..., 5], b[..., 5]))
+        o = jnp.clip(off[:, None, :, None, :], -right, left)
+        bx = grow(a[..., 0] + f * (b[..., 0] - a[..., 0]))
+        by = grow(a[..., 1] + f * (b[..., 1] - a[..., 1]))
+        return bx + o * grow(a[..., 2]), by + o * grow(a[..., 3])
+
+
+def _expand(x, idx, axis: int = 1):
+    """``x[:, idx]`` (or ``x[:, :, idx]`` with ``axis=2``) for a static index array, built from
+    slices and broadcasts of runs of consecutive or repeated indices (XLA runs those far faster
+    than a gather)."""
+    def take(lo, hi):
+        return jax.lax.slice_in_dim(x, lo, hi, axis=axis)
+
     parts, i = [], 0
     while i < len(idx):
         j = i + 1
         if j < len(idx) and idx[j] == idx[i]:
             while j < len(idx) and idx[j] == idx[i]:
                 j += 1
-            part = x[:, idx[i]:idx[i] + 1]
-            parts.append(jnp.broadcast_to(part, part.shape[:1] + (j - i,) + part.shape[2:]))
+            part = take(int(idx[i]), int(idx[i]) + 1)
+            shape = list(part.shape)
+            shape[axis] = j - i
+            parts.append(jnp.broadcast_to(part, tuple(shape)))
         else:
             while j < len(idx) and idx[j] == idx[j - 1] + 1:
                 j += 1
-            parts.append(x[:, idx[i]:idx[j - 1] + 1])
+            parts.append(take(int(idx[i]), int(idx[j - 1]) + 1))
         i = j
-    return jnp.concatenate(parts, 1) if len(parts) > 1 else parts[0]
+    return jnp.concatenate(parts, axis) if len(parts) > 1 else parts[0]
 
 
 def corridor(scene, path, params: AvoidParams) -> Corridor:
@@ -739,7 +872,7 @@ def rules_policy(obs: Observation, env: Env) -> Action:
         return _keep(obs.vehicle.s_nom.dtype)
     dtype = obs.vehicle.s_nom.dtype
     return jax.lax.cond(jnp.any(near_mask(obs, env.params)),
-                        lambda o: choose(o, env.corridor, env.params),
+                        lambda o: checked_choose(o, env.corridor, env.params),
                         lambda o: _keep(dtype), obs)
 
 
@@ -1026,11 +1159,32 @@ def _only_near(obs: Observation, near, k: int) -> Observation:
     return obs._replace(movers=mv._replace(live=mv.live & valid & near[idx]))
 
 
+def _gathered(fn, need, src, out, group: int):
+    """``out`` with rows ``i`` where ``need[i]`` replaced by ``fn(row i of src)``, computing
+    ``fn`` (vmapped) ``group`` rows at a time for the needed rows alone."""
+    n = jnp.sum(need)
+    order = jnp.argsort(~need, stable=True)  # the rows that need it first
+
+    def body(carry):
+        i, out = carry
+        idx = jax.lax.dynamic_slice_in_dim(order, i * group, group)
+        got = jax.vmap(fn)(jax.tree_util.tree_map(lambda a: a[idx], src))
+        valid = i * group + jnp.arange(group) < n
+        return i + 1, jax.tree_util.tree_map(
+            lambda a, g: a.at[idx].set(jnp.where(valid.reshape((-1,) + (1,) * (g.ndim - 1)),
+                                                 g, a[idx])), out, got)
+
+    return jax.lax.while_loop(lambda c: c[0] * group < n, body,
+                              (jnp.asarray(0, jnp.int32), out))[1]
+
+
 def _grouped_rules(obs: Observation, busy, env: Env, group: int) -> Action:
     """:func:`rules_policy` for a batch of slots, computing the prediction only where it is
-    needed: the slots that are ``busy`` and have a mover within the safety distance are
-    gathered, ``group`` at a time (those with at most ``NEAREST`` movers near with a
-    prediction over those alone), and the rest keep going (what the rules do then)."""
+    needed. The slots that are ``busy`` and have at most ``NEAREST`` movers within the safety
+    distance check the rule's own action first (:func:`rule_check`, over those movers alone:
+    all a step needs when the rule keeps ``buffer``); the slots where it does not, and those
+    with more movers near, get the prediction of every candidate action (:func:`choose`);
+    both ``group`` slots at a time, gathered. The rest keep going (what the rules do then)."""
     s = busy.shape[0]
     dtype = obs.vehicle.s_nom.dtype
     near = jax.vmap(lambda o: near_mask(o, env.params))(obs)  # (S, M)
@@ -1038,30 +1192,26 @@ def _grouped_rules(obs: Observation, busy, env: Env, group: int) -> Action:
     acts = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (s,) + a.shape), _keep(dtype))
     m = obs.movers.pos.shape[1]
     k = min(NEAREST, m)
+    few = (count > 0) & (count <= k)
+    cut = (obs, near)
 
-    def run(acts, need, cut):
-        n = jnp.sum(need)
-        order = jnp.argsort(~need, stable=True)  # the slots that need it first
+    def cut_obs(src):
+        o, nr = src
+        return _only_near(o, nr, k) if k < m else o
 
-        def body(carry):
-            i, acts = carry
-            idx = jax.lax.dynamic_slice_in_dim(order, i * group, group)
-            sub = jax.tree_util.tree_map(lambda a: a[idx], obs)
-            if cut:
-                sub = jax.vmap(lambda o, nr: _only_near(o, nr, k))(sub, near[idx])
-            got = jax.vmap(lambda o: choose(o, env.corridor, env.params))(sub)
-            valid = i * group + jnp.arange(group) < n
-            return i + 1, jax.tree_util.tree_map(
-                lambda a, g: a.at[idx].set(jnp.where(valid.reshape((-1,) + (1,) * (g.ndim - 1)),
-                                                     g, a[idx])), acts, got)
+    def first(src):
+        return rule_check(cut_obs(src), env.corridor, env.params)
 
-        return jax.lax.while_loop(lambda c: c[0] * group < n, body,
-                                  (jnp.asarray(0, jnp.int32), acts))[1]
+    acts, ok = _gathered(first, few, cut, (acts, jnp.zeros(s, bool)), group)
 
+    def full(src):
+        return choose(cut_obs(src), env.corridor, env.params)
+
+    acts = _gathered(full, few & ~ok, cut, acts, group)
     if k < m:
-        acts = run(acts, (count > 0) & (count <= k), True)
-        return run(acts, count > k, False)
-    return run(acts, count > 0, False)
+        acts = _gathered(lambda o: choose(o, env.corridor, env.params), count > k, obs, acts,
+                         group)
+    return acts
 
 
 @functools.partial(jax.jit, static_argnames=("dt", "params"))
@@ -1076,29 +1226,49 @@ def _pool_reset(scene, path, keys, obs, st, fresh, *, dt, params):
 
 
 @functools.partial(jax.jit, static_argnames=("dt", "params", "rules", "chunk", "group"))
-def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, *, dt, params, rules, chunk, group):
+def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, low, *, dt, params, rules, chunk,
+                group):
+    """``chunk`` steps of the pool; ``low`` carries each slot's smallest separation and
+    clearance so far over the rows of its rollout (what :func:`summarize` takes the minimum
+    of: separations up to arrival, clearances of every row)."""
     env = _env(scene, path, dt, params)
     busy0 = ids >= 0
+    steps = step_keys.shape[1] - chunk  # (see simulate_batch)
     rows = jnp.clip(t0[:, None] + jnp.arange(chunk), 0, step_keys.shape[1] - 1)
     ks = step_keys[jnp.maximum(ids, 0)[:, None], rows]  # (S, chunk)
+    mv = env.movers
 
-    def tick(carry, k):
-        obs, st = carry
-        if rules and env.movers.pos.shape[0] > 0:
+    def tick(carry, x):
+        obs, st, (msep, mclr) = carry
+        k, i = x
+        if rules and mv.pos.shape[0] > 0:
             act = _grouped_rules(obs, busy0 & ~jnp.isfinite(st.arrived), env, group)
         else:
             act = jax.vmap(lambda o: blind_policy(o, env))(obs)
-        obs, st, frame = jax.vmap(lambda k, s, a: step(k, s, a, env))(k, st, act)
-        return (obs, st), frame
+        obs2, st2, frame = jax.vmap(lambda k, s, a: step(k, s, a, env))(k, st, act)
+        row = (t0 + i) < steps  # rows past the last step are not part of the rollout
+        if mv.pos.shape[0] > 0:
+            underway = row & ~jnp.isfinite(st.arrived)  # this step is at or before arrival
+            sep = jnp.sqrt(jnp.sum((frame.usv[:, None, :] - frame.movers) ** 2, -1)) - mv.radius
+            sep = jnp.where(mv.mask[None] & underway[:, None], sep, jnp.inf)
+            msep = jnp.minimum(msep, jnp.min(sep, -1))
+        mclr = jnp.minimum(mclr, jnp.where(row, env.clear_at(frame.usv), jnp.inf))
+        return (obs2, st2, (msep, mclr)), frame
 
-    (obs, st), frames = jax.lax.scan(tick, (obs, st), ks.T)
-    return obs, st, jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), frames)
+    (obs, st, low), frames = jax.lax.scan(tick, (obs, st, low), (ks.T, jnp.arange(chunk)))
+    return obs, st, low, jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), frames)
 
 
 @functools.partial(jax.jit, static_argnames=("dt", "params"))
-def _pool_summary(scene, path, final, frames, n_run, *, dt, params):
+def _pool_finish(scene, path, arrived, last, clear_low, n_run, steps, *, dt, params):
+    """``reached`` and ``min_clearance`` of the pool's rollouts (as :func:`summarize` has
+    them: the rows from ``n_run`` on hold the path's end)."""
     env = _env(scene, path, dt, params)
-    return jax.vmap(lambda f, fr, n: summarize(f, fr, n, env, scene.goal))(final, frames, n_run)
+    end = env.corridor.path[-1]
+    last = jnp.where((n_run < steps)[:, None], end, last)
+    at_goal = jnp.sqrt(jnp.sum((last - scene.goal) ** 2, -1)) <= GOAL_TOLERANCE
+    clear = jnp.where(n_run < steps, jnp.minimum(clear_low, env.clear_at(end)), clear_low)
+    return jnp.isfinite(arrived) & at_goal, clear
 
 
 def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = None,
@@ -1172,6 +1342,10 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
     obs, st = o0, s0
     finals = {name: np.zeros((n,) + a.shape[1:], a.dtype)
               for name, a in zip(EnvState._fields, st, strict=True)}
+    inf = np.full(s, np.inf, dtype)
+    low = (jnp.asarray(inf), jnp.asarray(inf))  # each slot's smallest separation, clearance
+    min_sep = np.full(n, np.inf, dtype)
+    min_clear = np.full(n, np.inf, dtype)
     with _progress.bar(n, enabled=progress, desc="rollouts", unit="rollout") as bar:
         while True:
             free = np.nonzero(ids < 0)[0][: n - pending]
@@ -1183,12 +1357,13 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
                 pending += free.size
                 kk = first[np.maximum(ids, 0)]
                 obs, st = _pool_reset(scene, path, kk, obs, st, jnp.asarray(fresh), **kw)
+                low = tuple(jnp.where(jnp.asarray(fresh), jnp.inf, a) for a in low)
             busy = ids >= 0
             if not busy.any():
                 break
-            obs, st, fr = _pool_chunk(scene, path, step_keys, jnp.asarray(ids),
-                                      jnp.asarray(t0), obs, st, rules=bool(rules),
-                                      chunk=chunk, group=group, **kw)
+            obs, st, low, fr = _pool_chunk(scene, path, step_keys, jnp.asarray(ids),
+                                           jnp.asarray(t0), obs, st, low, rules=bool(rules),
+                                           chunk=chunk, group=group, **kw)
             fr = jax.tree_util.tree_map(np.asarray, fr)
             b = np.nonzero(busy)[0]
             r = t0[b, None] + np.arange(chunk)
@@ -1206,7 +1381,22 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
                 for name, a in zip(EnvState._fields, st, strict=True):
                     finals[name][ids[done]] = np.asarray(a)[done]
                 n_run[ids[done]] = np.minimum(t0[done], steps)
+                min_sep[ids[done]] = np.asarray(low[0])[done]
+                min_clear[ids[done]] = np.asarray(low[1])[done]
                 ids[done] = -1
                 bar.update(int(done.size))
-    final = EnvState(*(finals[name] for name in EnvState._fields))
-    return _pool_summary(scene, path, final, Frame(usv, mov, rule, speed), n_run, **kw)
+    # The rows from n_run on were not simulated (the mission was over): they repeat the final
+    # state, as summarize() has them.
+    end = np.asarray(path[-1], dtype)
+    for b in np.nonzero(n_run < steps)[0]:
+        r0 = n_run[b]
+        usv[b, r0:] = end
+        mov[b, r0:] = finals["pos"][b]
+        rule[b, r0:] = KEEP
+        speed[b, r0:] = finals["k"][b]
+    reached, min_clear = _pool_finish(scene, path, finals["arrived"], usv[:, -1], min_clear,
+                                      n_run, steps, **kw)
+    return Rollout(usv=jnp.asarray(usv), movers=jnp.asarray(mov), rule=jnp.asarray(rule),
+                   speed=jnp.asarray(speed), reached=reached,
+                   collided=jnp.asarray(min_sep < 0), arrival_time=jnp.asarray(finals["arrived"]),
+                   min_separation=jnp.asarray(min_sep), min_clearance=min_clear)
