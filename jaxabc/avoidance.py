@@ -354,9 +354,10 @@ def _tracks(track, vehicle: Vehicle, params: AvoidParams, ka=None, sa=None):
         qx, qy = track(jnp.broadcast_to((sigma + dist)[:, :, None, :, None], grid),
                        jnp.broadcast_to(off[:, None, :, None, :], grid))
     g = qx.shape[1:]  # (speeds, sides, fallback speeds, fallback sides)
-    # Joined from slices of the speeds: XLA then computes the positions once instead of again
-    # in every use below (per mover, per sample pair).
-    qx, qy = (jnp.concatenate([a[:, i].reshape(n_tau, -1) for i in range(g[0])], 1)
+    # Joined from slices along the first axis longer than 1: XLA then computes the positions
+    # once instead of again in every use below (per mover, per sample pair).
+    lead = next((n for n in g if n > 1), 1)
+    qx, qy = (jnp.concatenate([a.reshape(n_tau, lead, -1)[:, i] for i in range(lead)], 1)
               for a in (qx, qy))
     ka_idx, sa_idx = ka_idx.reshape(-1), sa_idx.reshape(-1)
     kf_idx, sf_idx = kf_idx.reshape(-1), sf_idx.reshape(-1)
