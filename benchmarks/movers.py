@@ -6,8 +6,10 @@
 * **speed**: ``--speed-rollouts`` rollouts of ``jaxabc.simulate`` on the built-in mover scenes
   ``jaxabc.scenes.paper_movers(i)`` (plan: ``jaxabc.solve``), once as the single vmapped call
   of the code at revision ``--baseline`` (what ``simulate`` was before it was split into parts
-  and ``simulate_batch`` existed) and once with ``jaxabc.simulate_batch``, in the same process,
-  one after the other. Times are one run after compilation (compile time separately).
+  and ``simulate_batch`` existed), then with the ``simulate_batch`` of revision
+  ``--pool-baseline`` and with today's ``jaxabc.simulate_batch``, in the same process, the last
+  two alternately (twice each, medians). Times are after compilation (compile time
+  separately).
 * **suite**: ``--scenes`` scenes of ``jaxabc.scenes.random_movers`` (3-6 movers of radius
   0.3-0.5, some starting on the planned route) drawn from the tuning or the held-out seed set
   (``jaxabc.scenes.TUNING_SEEDS`` / ``HELD_OUT_SEEDS``), each planned with ``jaxabc.solve`` and
@@ -90,6 +92,7 @@ def independent_check(scene, runs, dt):
 
 def speed(args, emit):
     old = _baseline(args.baseline)
+    pool = _baseline(args.pool_baseline)
     keys = jax.random.split(jax.random.key(2024), args.speed_rollouts)
     rows = []
     for i in args.envs:
@@ -106,12 +109,24 @@ def speed(args, emit):
         # Scaled to the full count: the vmapped batch costs its size times its slowest
         # rollout's steps (the slowest of a subset is no slower than that of all).
         s_old = (time.perf_counter() - t0) * len(keys) / len(k_old)
+        # The previous simulate_batch and this one: compiled, then run alternately twice each.
+        t0 = time.perf_counter()
+        pool.simulate_batch(scene, path, keys)
+        c_pool = time.perf_counter() - t0
         t0 = time.perf_counter()
         jaxabc.simulate_batch(scene, path, keys)
         c_new = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        r_new = jaxabc.simulate_batch(scene, path, keys)
-        s_new = time.perf_counter() - t0
+        t_pool, t_new = [], []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            r_pool = pool.simulate_batch(scene, path, keys)
+            t_pool.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            r_new = jaxabc.simulate_batch(scene, path, keys)
+            t_new.append(time.perf_counter() - t0)
+        s_pool, s_new = float(np.median(t_pool)), float(np.median(t_new))
+        same_pool = np.mean((np.asarray(r_pool.reached) == np.asarray(r_new.reached))
+                            & (np.asarray(r_pool.collided) == np.asarray(r_new.collided)))
         n_old = len(k_old)
         same = np.mean((np.asarray(r_old.reached) == np.asarray(r_new.reached)[:n_old])
                        & (np.asarray(r_old.collided) == np.asarray(r_new.collided)[:n_old]))
@@ -120,8 +135,10 @@ def speed(args, emit):
         at = np.asarray(r_new.arrival_time)
         at = at[np.isfinite(at)]
         rows.append([f"env. {i}", scene.movers.count, f"{np.median(at):.1f} / {at.max():.1f}",
-                     f"{s_old:.1f} s", f"{s_new:.2f} s", f"{s_old / s_new:.1f}x",
-                     f"{c_old:.0f} s / {c_new - s_new:.0f} s", f"{100 * same:.1f} %",
+                     f"{s_old:.1f} s", f"{s_pool:.2f} s", f"{s_new:.2f} s",
+                     f"{s_old / s_new:.1f}x", f"{s_pool / s_new:.2f}x",
+                     f"{c_old:.0f} s / {c_pool - s_pool:.0f} s / {c_new - s_new:.0f} s",
+                     f"{100 * same:.1f} %", f"{100 * same_pool:.2f} %",
                      f"{du:.1e}", f"{100 * ok_r:.0f} % / {100 * ok_c:.0f} %"])
     emit(f"### Speed: {args.speed_rollouts} rollouts of jaxabc.scenes.paper_movers(i)\n")
     scaled = (f" 'before' ran the first {args.before_rollouts} keys and its time is scaled by "
@@ -130,9 +147,11 @@ def speed(args, emit):
               "slower, so the scaled figure favours 'before'); the agreement columns compare "
               "those rollouts." if args.before_rollouts < args.speed_rollouts else "")
     emit(table(["scene", "movers", "arrival median / max", f"before ({args.baseline}), "
-                "vmapped simulate", "simulate_batch", "speed-up", "compile before / after",
-                "same reached & collided", "max |usv| difference",
-                "reached / collided agree with NumPy"], rows))
+                "vmapped simulate", f"simulate_batch of {args.pool_baseline}",
+                "simulate_batch", "speed-up", f"speed-up on {args.pool_baseline}",
+                f"compile before / {args.pool_baseline} / after",
+                "same reached & collided", f"same as {args.pool_baseline}",
+                "max |usv| difference", "reached / collided agree with NumPy"], rows))
     emit("")
     emit("Both measured in one process, one after the other, on a machine shared with other "
          "jobs (so quote the ratio, not the seconds). 'before' is the vmapped simulate of "
@@ -141,8 +160,12 @@ def speed(args, emit):
          "keeps 128 rollouts in flight, refills the slots of arrived rollouts every 100 steps"
          " and computes the prediction only for rollouts with a mover within the safety "
          "distance (its reductions over time samples written as elementwise minima, which "
-         "XLA on CPU runs vectorised). Compile 'before': ahead of time; 'after': first call "
-         "minus second. The usv difference is the largest over the compared rollouts "
+         "XLA on CPU runs vectorised); for those it first predicts the rule's own action "
+         "alone and only where that does not keep the buffer every candidate action (the "
+         f"simulate_batch of {args.pool_baseline} predicted every candidate for each of them;"
+         " it ran alternately with this one, twice each, medians quoted). Compile 'before': "
+         "ahead of time; the others: first call minus a later one. The usv difference is "
+         "the largest over the rollouts compared with 'before' "
          "(float32 rounding where the rules are those of 'before'; since then the rules have "
          "changed, e.g. backing off faster, and so have some trajectories)." + scaled)
     emit("")
@@ -350,6 +373,8 @@ def main():
     ap.add_argument("--before-rollouts", type=int, default=None,
                     help="rollouts of the 'before' run, its time scaled (default: all)")
     ap.add_argument("--baseline", default="44fd291", help="git revision for 'before'")
+    ap.add_argument("--pool-baseline", default="5ec8dc2",
+                    help="git revision of the earlier simulate_batch to compare with")
     ap.add_argument("--suite", choices=("held-out", "tuning"), default="held-out")
     ap.add_argument("--scenes", type=int, default=50)
     ap.add_argument("--first", type=int, default=0, help="index of the first seed in the set")
