@@ -1184,19 +1184,24 @@ def _gathered(fn, need, src, out, group: int):
     """``out`` with rows ``i`` where ``need[i]`` replaced by ``fn(row i of src)``, computing
     ``fn`` (vmapped) ``group`` rows at a time for the needed rows alone."""
     n = jnp.sum(need)
-    order = jnp.argsort(~need, stable=True)  # the rows that need it first
 
-    def body(carry):
-        i, out = carry
-        idx = jax.lax.dynamic_slice_in_dim(order, i * group, group)
-        got = jax.vmap(fn)(jax.tree_util.tree_map(lambda a: a[idx], src))
-        valid = i * group + jnp.arange(group) < n
-        return i + 1, jax.tree_util.tree_map(
-            lambda a, g: a.at[idx].set(jnp.where(valid.reshape((-1,) + (1,) * (g.ndim - 1)),
-                                                 g, a[idx])), out, got)
+    def run(out):
+        order = jnp.argsort(~need, stable=True)  # the rows that need it first
 
-    return jax.lax.while_loop(lambda c: c[0] * group < n, body,
-                              (jnp.asarray(0, jnp.int32), out))[1]
+        def body(carry):
+            i, out = carry
+            idx = jax.lax.dynamic_slice_in_dim(order, i * group, group)
+            got = jax.vmap(fn)(jax.tree_util.tree_map(lambda a: a[idx], src))
+            valid = i * group + jnp.arange(group) < n
+            return i + 1, jax.tree_util.tree_map(
+                lambda a, g: a.at[idx].set(jnp.where(
+                    valid.reshape((-1,) + (1,) * (g.ndim - 1)), g, a[idx])), out, got)
+
+        return jax.lax.while_loop(lambda c: c[0] * group < n, body,
+                                  (jnp.asarray(0, jnp.int32), out))[1]
+
+    # Most steps of most slots need nothing: then not even the ordering is computed.
+    return jax.lax.cond(n > 0, run, lambda out: out, out)
 
 
 def _grouped_rules(obs: Observation, busy, env: Env, group: int) -> Action:
