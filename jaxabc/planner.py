@@ -17,6 +17,7 @@ from jaxabc.cost import (
     OBJECTIVES,
     CostParams,
     PathObjective,
+    gradient_cost,
     path_length,
     path_objective,
     polygon,
@@ -163,8 +164,9 @@ class Config:
         ``waypoints`` (the seed as before), :data:`SEED_TIGHTEN_ROUNDS` for ``"auto"``.
         Not applied to a seed for the time/energy objectives in a current, nor under iabc's
         mover penalty (scenes with movers).
-      iterations: ABC cycles (default 50: with the polish, more cycles buy no shorter paths
-        on 20x20 maps, ``docs/benchmarks.md``).
+      iterations: ABC cycles (default 30: with the polish, more cycles buy no shorter paths
+        on 20x20 maps; 30 cycles and 150 polish steps came out shorter than 50 and 100 on
+        the seed-7 quality set, and faster, ``docs/benchmarks.md``).
       limit: trials before a source is abandoned to a scout; ``None`` = ``S * 2K / 2``.
       smooth: ``"bspline"`` (collision-safe uniform B-spline, the paper's Advanced_sprcv),
         ``"bezier"`` (quadratic Bezier corners) or ``"none"`` (the waypoint polygon).
@@ -194,10 +196,11 @@ class Config:
         (Eq. 8-10), cells.
       mover_weight, mover_clearance, mover_horizon: iabc's moving-obstacle penalty.
       polish: gradient steps (:mod:`jaxabc.polish`) on the colony's best polygon (default
-        100); 0 = off. The polished polygon is taken when it is certified clear, else the
+        150); 0 = off. The polished polygon is taken when it is certified clear, else the
         colony's stands.
       polish_rate: initial Adam step of the polish, cells (cosine-decayed to 0).
-      polish_samples: obstacle-penalty samples per segment in the polish's cost.
+      polish_samples: obstacle-penalty samples per segment in the polish's cost (default
+        16, as many as the colony's own cost).
 
     ``guide``, ``screen_*`` and ``mover_*`` belong to iabc: under ``variant="abc"`` a value
     other than the default is rejected.
@@ -205,7 +208,7 @@ class Config:
 
     num_sources: int = 32
     waypoints: int | str = "auto"
-    iterations: int = 50
+    iterations: int = 30
     limit: int | None = None
     smooth: str = "bspline"
     bspline_order: int = 4
@@ -226,9 +229,9 @@ class Config:
     mover_weight: float = _P.mover_weight
     mover_clearance: float = _P.mover_clearance
     mover_horizon: float = _P.mover_horizon
-    polish: int = 100
+    polish: int = 150
     polish_rate: float = _P.polish_rate
-    polish_samples: int = 24
+    polish_samples: int = 16
     seed_window: int | None = None
     seed_tighten: int | None = None
 
@@ -417,12 +420,18 @@ def _path_objective(scene: Scene, cfg: Config, p: Params,
     """The incremental path objective with the config's cost. ``still``: the current is
     known to be zero everywhere, so the length objective needs no current correction (it
     would add exactly 0)."""
+    params, active = _objective_params(scene, cfg, p, still)
+    return path_objective(scene, params, waypoints=cfg.waypoints, active=active)
+
+
+def _objective_params(scene: Scene, cfg: Config, p: Params, still: bool = False):
+    """``(CostParams, active movers or None)`` of :func:`_path_objective`."""
     params = _cost_params(cfg, p)
     if still and params.objective == "length":
         params = params._replace(currents=False)
     timed = _mover_penalty_on(scene, cfg)
     active = _active_movers(scene, p) if timed else None
-    return path_objective(scene, params, waypoints=cfg.waypoints, active=active)
+    return params, active
 
 
 def _seed_is_clear(scene: Scene, buffer):
@@ -508,9 +517,13 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
 
 def _polished(scene: Scene, cfg: Config, p: Params, still: bool, x0, lo, hi):
     """The colony's best source after ``cfg.polish`` gradient steps on the path cost."""
-    dense = _path_objective(scene, cfg.replace(penalty_samples=cfg.polish_samples), p, still)
-    x, _ = _polish.polish(lambda x: dense.full(x[None])[0][0], x0, lo, hi, steps=cfg.polish,
-                          learning_rate=p.polish_rate)
+    params, active = _objective_params(
+        scene, cfg.replace(penalty_samples=cfg.polish_samples), p, still)
+
+    def cost_fn(x):
+        return gradient_cost(x, scene, params, waypoints=cfg.waypoints, active=active)
+
+    x, _ = _polish.polish(cost_fn, x0, lo, hi, steps=cfg.polish, learning_rate=p.polish_rate)
     return x
 
 
@@ -526,15 +539,24 @@ def _certified(clear, margin):
     return (clear >= margin) & (clear > 0)
 
 
-def _clear_and_sailable(poly, scene: Scene, padded, extra: int, max_crab):
+def _travel_time(path, scene: Scene, extra: int, max_crab, still: bool):
+    """:func:`jaxabc.currents.travel_time` of ``path``; in still water (``still``: the
+    current is known to be zero everywhere) every stretch is sailable at ``usv_speed``, so
+    the time is the length over the speed, without the densified walk through the current."""
+    if still:
+        return path_length(path) / scene.usv_speed
+    return currents.travel_time(path, scene, max_crab=max_crab, extra=extra)
+
+
+def _clear_and_sailable(poly, scene: Scene, padded, extra: int, max_crab, still=False):
     """Whether the polygon ``(K + 2, 2)`` is certified clear and can be sailed."""
     h, w = scene.shape
     clear = clearance.certify_fast(poly, padded, h, w, extra)
-    sail = jnp.isfinite(currents.travel_time(poly, scene, max_crab=max_crab, extra=extra))
+    sail = jnp.isfinite(_travel_time(poly, scene, extra, max_crab, still))
     return _certified(clear, scene.margin) & sail
 
 
-def _first_certified(polys, order, scene: Scene, padded, extra: int, max_crab):
+def _first_certified(polys, order, scene: Scene, padded, extra: int, max_crab, still=False):
     """Index of the first of ``polys[order]`` that certifies, or -1 when none does."""
     n = polys.shape[0]
 
@@ -545,7 +567,7 @@ def _first_certified(polys, order, scene: Scene, padded, extra: int, max_crab):
     def body(c):
         i, found = c
         j = order[i]
-        ok = _clear_and_sailable(polys[j], scene, padded, extra, max_crab)
+        ok = _clear_and_sailable(polys[j], scene, padded, extra, max_crab, still)
         return i + 1, jnp.where(ok, j, found)
 
     _, found = jax.lax.while_loop(cond, body, (jnp.asarray(0), jnp.asarray(-1, order.dtype)))
@@ -597,7 +619,7 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     # one, usually certifies one or two polygons instead of all of them.
     first = jnp.arange(costs.shape[0]) == 0
     order = jnp.argsort(jnp.where(first, -jnp.inf, costs) if cfg.polish else costs)
-    pick = _first_certified(polys, order, scene, padded, extra, p.max_crab)
+    pick = _first_certified(polys, order, scene, padded, extra, p.max_crab, still)
     pick = jnp.where(pick < 0, jnp.argmin(costs), pick)
     poly = polys[pick]
 
@@ -612,7 +634,7 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     path = jnp.where(same, jnp.broadcast_to(scene.start, path.shape).astype(path.dtype), path)
     cost = jnp.where(same, colony.clean(objective.full(still_x[None])[0][0]), cost)
     clear = clearance.certify_fast(path, padded, h, w, extra)
-    ttime = currents.travel_time(path, scene, max_crab=p.max_crab, extra=extra)
+    ttime = _travel_time(path, scene, extra, p.max_crab, still)
     ttime = jnp.where(same, 0.0, ttime)
     feasible = _certified(clear, scene.margin) & jnp.isfinite(ttime)
     return Result(
