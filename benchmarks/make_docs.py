@@ -29,7 +29,7 @@ def sections(quick: bool, peers_python: str | None):
         peers += ["--peers-python", peers_python]
     return [
         ("throughput", "Throughput and where the time goes", "throughput.py",
-         ["--batch", "32", "--repeats", "2"] if q else ["--repeats", "3"]),
+         ["--batch", "32", "--repeats", "2"] if q else ["--repeats", "3", "--large", "1024"]),
         ("xla_flags", "XLA compiler options on the CPU: the planner's against XLA's defaults",
          "xla_flags.py", ["--batch", "16", "--large", "2", "--rollouts", "50", "--rounds", "1",
                           "--repeats", "1"] if q else []),
