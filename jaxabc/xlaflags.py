@@ -1,13 +1,15 @@
 """XLA compiler options for the planner's programs on the CPU.
 
 The planner's programs are loops of many small array operations. On the CPU, XLA's newer
-fusion emitters compile them more slowly and run them slower than its older code path (measured
-by ``benchmarks/xla_flags.py``; see ``docs/benchmarks.md``: on 2 cores, a batch of 256 random
-20x20 scenes takes less CPU time and a batch of 256x256 city-map scenes much less). So
-:func:`jaxabc.solve`, :func:`jaxabc.solve_batch` and :func:`jaxabc.size_config` compile with the
-options of :func:`compiler_options` (``jax.jit(..., compiler_options=...)``): per program, so
-nothing else in the process changes. The rollouts (:func:`jaxabc.simulate_batch`) ran slower
-with them and keep XLA's defaults. Results are the same up to floating-point rounding.
+fusion emitters compile them more slowly and, on large maps, run them slower than its older code
+path. Measured by ``benchmarks/xla_flags.py`` (table in ``docs/benchmarks.md``; 2 cores, jax
+0.10.2): compile 14-17 % faster; a batch of 16 Berlin_1_256 scenes 16 % faster; a batch of 256
+random 20x20 scenes the same. So :func:`jaxabc.solve`, :func:`jaxabc.solve_batch` and
+:func:`jaxabc.size_config` compile with the options of :func:`compiler_options`
+(``jax.jit(..., compiler_options=...)``): per program, so nothing else in the process changes.
+The rollouts (:func:`jaxabc.simulate_batch`) gained nothing measurable with them (3 % more CPU
+time) and keep XLA's defaults. Results are the same up to floating-point rounding (the
+benchmark's mean lengths agree to the last printed digit).
 
 No option is set when:
 
@@ -52,8 +54,9 @@ def compiler_options() -> dict:
     opts = {k: v for k, v in CPU_DEFAULTS.items() if k not in flags}
     if not opts or jax.default_backend() != "cpu":
         return {}
-    try:
-        jax.block_until_ready(jax.jit(lambda x: x + 1, compiler_options=opts)(jnp.zeros(())))
+    try:  # compiled ahead of time from a shape, so that this also works while tracing
+        jax.jit(lambda x: x + 1, compiler_options=opts).lower(
+            jax.ShapeDtypeStruct((), jnp.float32)).compile()
     except Exception:  # an XLA that does not know an option: keep its defaults
         return {}
     return dict(opts)

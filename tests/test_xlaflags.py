@@ -32,6 +32,20 @@ def test_options_on_the_cpu_unless_switched_off_or_set_by_the_user(monkeypatch):
         == xlaflags.CPU_DEFAULTS
 
 
+def test_decided_alike_while_tracing(monkeypatch):
+    # First called inside the user's jit (jax.jit(jax.vmap(jaxabc.solve)), say): the probe
+    # compiles ahead of time and is not staged into that trace.
+    seen = []
+
+    @jax.jit
+    def f(x):
+        seen.append(_options(monkeypatch))
+        return x + 1
+
+    f(jnp.ones(2))
+    assert seen == [xlaflags.CPU_DEFAULTS]
+
+
 def test_an_option_unknown_to_xla_is_left_out(monkeypatch):
     monkeypatch.setattr(xlaflags, "CPU_DEFAULTS", {"xla_cpu_no_such_option_here": False})
     assert _options(monkeypatch) == {}
