@@ -8,8 +8,8 @@ import tempfile
 from pathlib import Path
 
 # The suite compiles many small programs and runs each briefly, so XLA's CPU backend compiles
-# at optimisation level 0 and without its fusion emitters here (together about half the compile
-# time of the defaults; the same HLO-level optimisations, so the same results up to rounding).
+# at optimisation level 0 and without its fusion emitters here (together about a third of the
+# defaults' compile time; the same HLO-level optimisations, so the same results up to rounding).
 # Set JAXABC_TEST_XLA_O to another level, or JAXABC_TEST_XLA_FUSION=true, to override.
 # Set before jax is imported, so that this process and every child process see it.
 _flags = {"xla_backend_optimization_level": os.environ.get("JAXABC_TEST_XLA_O", "0"),
