@@ -695,28 +695,26 @@ class Corridor(NamedTuple):
         return (self.gx[i0] + f * (self.gx[i1] - self.gx[i0]) + o * self.nx[i0],
                 self.gy[i0] + f * (self.gy[i1] - self.gy[i0]) + o * self.ny[i0])
 
-    def track_grid(self, sig, off, si, oi, sf=None, of=None):
-        """``track(sig[:, si][:, :, sf], off[:, oi][:, :, of])`` for ``(n, a, f)`` and
-        ``(n, b, g)`` arrays and static index arrays ``si, oi`` (``(p,)``) and ``sf, of``
-        (``(q,)``; default: all of ``f``, ``g``), with the path looked up once per ``sig``.
-
-        Returns:
-          ``(x, y)``, each ``(n, p, q)``.
-        """
-        def grow(x):
-            return _expand(_expand(x, sf, 2) if sf is not None else x, si)
-
+    def _samples_at(self, sig):
+        """``(x, y, nx, ny, left, right)`` of :meth:`track` before the offset, at ``sig`` (any
+        shape), with one lookup of every table per sample index (the tables side by side)."""
         i0, i1, f = self.sample(sig)
-        # One lookup of every table per sample index (the tables side by side).
         tab = jnp.stack([self.gx, self.gy, self.nx, self.ny, self.room_l, self.room_r], -1)
         a, b = tab[i0], tab[i1]
-        left = grow(jnp.minimum(a[..., 4], b[..., 4]))
-        right = grow(jnp.minimum(a[..., 5], b[..., 5]))
-        o = jnp.clip(_expand(_expand(off, of, 2) if of is not None else off, oi), -right, left)
-        bx = grow(a[..., 0] + f * (b[..., 0] - a[..., 0]))
-        by = grow(a[..., 1] + f * (b[..., 1] - a[..., 1]))
-        return bx + o * grow(a[..., 2]), by + o * grow(a[..., 3])
+        return (a[..., 0] + f * (b[..., 0] - a[..., 0]), a[..., 1] + f * (b[..., 1] - a[..., 1]),
+                a[..., 2], a[..., 3], jnp.minimum(a[..., 4], b[..., 4]),
+                jnp.minimum(a[..., 5], b[..., 5]))
 
+    def track_grid(self, sig, off, si, oi):
+        """``track(sig[:, si], off[:, oi])`` for ``(n, a, f)`` and ``(n, b, f)`` arrays and
+        static index arrays ``si, oi`` (``(p,)``), with the path looked up once per ``sig``.
+
+        Returns:
+          ``(x, y)``, each ``(n, p, f)``.
+        """
+        bx, by, nx, ny, left, right = (_expand(v, si) for v in self._samples_at(sig))
+        o = jnp.clip(_expand(off, oi), -right, left)
+        return bx + o * nx, by + o * ny
 
     def track_product(self, sig, off):
         """``track`` on every combination of ``sig (n, a, b)`` and ``off (n, c, d)``, with the
@@ -726,44 +724,28 @@ class Corridor(NamedTuple):
           ``(x, y)``, each ``(n, a, c, b, d)``: the position at ``sig[:, i, j]`` and
           ``off[:, k, l]`` at ``[:, i, k, j, l]``.
         """
-        def grow(x):
-            return x[:, :, None, :, None]
-
-        i0, i1, f = self.sample(sig)
-        # One lookup of every table per sample index (the tables side by side).
-        tab = jnp.stack([self.gx, self.gy, self.nx, self.ny, self.room_l, self.room_r], -1)
-        a, b = tab[i0], tab[i1]
-        left = grow(jnp.minimum(a[..., 4], b[..., 4]))
-        right = grow(jnp.minimum(a[..., 5], b[..., 5]))
+        bx, by, nx, ny, left, right = (v[:, :, None, :, None] for v in self._samples_at(sig))
         o = jnp.clip(off[:, None, :, None, :], -right, left)
-        bx = grow(a[..., 0] + f * (b[..., 0] - a[..., 0]))
-        by = grow(a[..., 1] + f * (b[..., 1] - a[..., 1]))
-        return bx + o * grow(a[..., 2]), by + o * grow(a[..., 3])
+        return bx + o * nx, by + o * ny
 
 
-def _expand(x, idx, axis: int = 1):
-    """``x[:, idx]`` (or ``x[:, :, idx]`` with ``axis=2``) for a static index array, built from
-    slices and broadcasts of runs of consecutive or repeated indices (XLA runs those far faster
-    than a gather)."""
-    def take(lo, hi):
-        return jax.lax.slice_in_dim(x, lo, hi, axis=axis)
-
+def _expand(x, idx):
+    """``x[:, idx]`` for a static index array, built from slices and broadcasts of runs of
+    consecutive or repeated indices (XLA runs those far faster than a gather)."""
     parts, i = [], 0
     while i < len(idx):
         j = i + 1
         if j < len(idx) and idx[j] == idx[i]:
             while j < len(idx) and idx[j] == idx[i]:
                 j += 1
-            part = take(int(idx[i]), int(idx[i]) + 1)
-            shape = list(part.shape)
-            shape[axis] = j - i
-            parts.append(jnp.broadcast_to(part, tuple(shape)))
+            part = x[:, idx[i]:idx[i] + 1]
+            parts.append(jnp.broadcast_to(part, part.shape[:1] + (j - i,) + part.shape[2:]))
         else:
             while j < len(idx) and idx[j] == idx[j - 1] + 1:
                 j += 1
-            parts.append(take(int(idx[i]), int(idx[j - 1]) + 1))
+            parts.append(x[:, idx[i]:idx[j - 1] + 1])
         i = j
-    return jnp.concatenate(parts, axis) if len(parts) > 1 else parts[0]
+    return jnp.concatenate(parts, 1) if len(parts) > 1 else parts[0]
 
 
 def corridor(scene, path, params: AvoidParams) -> Corridor:
