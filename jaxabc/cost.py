@@ -94,28 +94,6 @@ def sdf_lookup(points, sdf, height, corners=None):
     return top + fv * (bot - top)
 
 
-def _sample_segments(a, b, samples: int, products: bool = False):
-    """:func:`jaxabc.currents.sample_segments` (``length, e, pts``).
-
-    ``products``: the sample points as a matrix product of the two ends with the
-    ``(2, samples)`` interpolation weights, for a cost that is differentiated (the gradient
-    polish). Its gradient then sums over the samples by matrix products too, where autodiff
-    of the broadcast writes reductions that XLA on CPU runs several times slower (the polish
-    spent most of its time in them). The points agree to rounding, not bit for bit, and XLA
-    rounds a product differently for a batch and a single scene, so the colony keeps the
-    broadcast (``solve_batch`` and ``solve`` agree more closely).
-    """
-    d = b - a
-    length = jnp.sqrt(jnp.sum(d * d, -1) + 1e-12)
-    e = d / length[..., None]
-    t = (jnp.arange(samples, dtype=a.dtype) + 0.5) / samples
-    if products:
-        weights = jnp.stack([1.0 - t, t])  # (2, samples)
-        ends = jnp.stack([a, b], -1)  # (..., 2 coordinates, 2 ends)
-        return length, e, jnp.swapaxes(ends @ weights, -1, -2)  # (..., samples, 2)
-    return length, e, a[..., None, :] + t[:, None] * d[..., None, :]
-
-
 def _mean_last(v):
     """Mean over the last axis as a product (XLA on CPU runs the reduction, fused into the
     elementwise work before it, several times slower)."""
@@ -134,7 +112,7 @@ def _static_terms(a, b, scene: Scene, params: CostParams, corners, t0=None,
     Returns:
       ``(cost (...), duration (...), sample points (..., samples, 2), length (...))``.
     """
-    length, e, pts = _sample_segments(a, b, params.samples, products)
+    length, e, pts = _cur.sample_segments(a, b, params.samples, products)
     sd = sdf_lookup(pts, scene.sdf, scene.grid.shape[-2], corners)
     viol = jax.nn.relu(scene.margin + params.buffer - sd)
     cost = params.weight * length * _mean_last(viol)
@@ -338,7 +316,7 @@ def polygon_terms(poly, scene: Scene, params: CostParams | None = None, corners=
 def _polygon_terms(poly, scene: Scene, params: CostParams, corners=None, active=None,
                    products: bool = False):
     """:func:`polygon_terms`; ``products``: sample points for a fast gradient
-    (:func:`_sample_segments`)."""
+    (:func:`jaxabc.currents.sample_segments`)."""
     a, b = poly[..., :-1, :], poly[..., 1:, :]
     cost, dur, pts, length = _static_terms(a, b, scene, params, corners, products=products)
     if _uses_movers(scene, params):
@@ -350,7 +328,8 @@ def _polygon_terms(poly, scene: Scene, params: CostParams, corners=None, active=
 def gradient_cost(x, scene: Scene, params: CostParams, *, waypoints: int, active=None):
     """The cost of flat sources ``x (..., 2K)``, as ``path_objective(...).full`` gives it,
     written for differentiation: its gradient runs several times faster on CPU (the
-    samples' sums as matrix products, :func:`_sample_segments`); values agree to rounding.
+    samples' sums as matrix products, :func:`jaxabc.currents.sample_segments` with
+    ``products``); values agree to rounding.
 
     Examples:
       >>> import jax, jax.numpy as jnp, jaxabc

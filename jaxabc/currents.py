@@ -266,14 +266,27 @@ class Motion(NamedTuple):
     stall: jax.Array  # (...) bool: a piece at or below the floor speed
 
 
-def sample_segments(a, b, samples: int):
+def sample_segments(a, b, samples: int, products: bool = False):
     """``(length (...), e (..., 2), pts (..., samples, 2))`` of segments ``a -> b``, with the
-    midpoints of ``samples`` equal pieces."""
+    midpoints of ``samples`` equal pieces.
+
+    ``products``: the sample points as a matrix product of the two ends with the
+    ``(2, samples)`` interpolation weights, for a cost that is differentiated (the gradient
+    polish). Its gradient then sums over the samples by matrix products too, where autodiff
+    of the broadcast writes reductions that XLA on CPU runs several times slower (the polish
+    spent most of its time in them). The points agree to rounding, not bit for bit, and XLA
+    rounds a product differently for a batch and a single scene, so the colony keeps the
+    broadcast (``solve_batch`` and ``solve`` agree more closely).
+    """
     d = b - a
     # sqrt with a floor keeps the gradient finite for zero-length segments.
     length = jnp.sqrt(jnp.sum(d * d, -1) + 1e-12)
     e = d / length[..., None]
     t = (jnp.arange(samples, dtype=a.dtype) + 0.5) / samples
+    if products:
+        weights = jnp.stack([1.0 - t, t])  # (2, samples)
+        ends = jnp.stack([a, b], -1)  # (..., 2 coordinates, 2 ends)
+        return length, e, jnp.swapaxes(ends @ weights, -1, -2)  # (..., samples, 2)
     pts = a[..., None, :] + t[:, None] * d[..., None, :]
     return length, e, pts
 
