@@ -262,13 +262,14 @@ def certify_fast(path, padded, height, width, extra: int, *, exact: int = 32,
     ``PIECE_CAP``), at a fraction of the cost of :func:`certify`.
 
     The polyline is :func:`densify`-ed with ``extra`` points, as in :func:`certify`; every
-    piece gets the cheap :func:`lipschitz_clearance` bound, and the ``exact`` pieces with the
-    lowest bounds get the exact piece clearance. The result is the smaller of their exact
-    clearance and the lowest bound among the other pieces, so it is a lower bound always,
-    and equal to :func:`certify` whenever no more than ``exact`` pieces have a bound below
-    it (on paths that keep a margin, only pieces near the closest approaches do). Pieces
-    longer than one cell (paths longer than ``extra``) keep their bound instead of counting
-    as clearance 0.
+    piece gets the cheap :func:`lipschitz_clearance` bound, and the pieces are then checked
+    exactly, ``exact`` at a time in order of their bounds (lowest first), until the lowest
+    bound among the pieces not yet checked is no lower than the smallest exact clearance
+    found. So the result equals :func:`certify` (but for pieces longer than one cell, which
+    keep their bound instead of counting as clearance 0), and on a path that keeps a margin
+    one round usually settles it: only the pieces near the closest approaches have low
+    bounds. A path that runs close to walls for long stretches (a narrow maze) takes more
+    rounds; under ``vmap`` a batch takes as many as its slowest path.
 
     Returns:
       ``(...)`` a lower bound of the smallest clearance along the polyline, ``>= 0``.
@@ -286,18 +287,35 @@ def certify_fast(path, padded, height, width, extra: int, *, exact: int = 32,
     dense = densify(path, extra)
     bound = jnp.minimum(lipschitz_clearance(dense, padded, height, width, samples=samples),
                         PIECE_CAP)  # (..., P)
+    lead = bound.shape[:-1]
     p = bound.shape[-1]
     n = min(exact, p)
-    neg, idx = jax.lax.top_k(-bound, min(n + 1, p))
-    sel = idx[..., :n, None]
-    a = jnp.take_along_axis(dense[..., :-1, :], sel, -2)
-    b = jnp.take_along_axis(dense[..., 1:, :], sel, -2)
-    e = piece_clearance(a, b, padded, height, width)
-    short = jnp.sum((b - a) ** 2, -1) <= (1.0 + 1e-6) ** 2
-    low = jnp.min(jnp.where(short, e, -neg[..., :n]), -1)
-    if p > n:
-        low = jnp.minimum(low, -neg[..., n])
-    return jnp.maximum(low, 0.0)
+    dense = dense.reshape((-1,) + dense.shape[-2:])
+    bound = bound.reshape(-1, p)
+
+    def one(dense, bound):
+        a_all, b_all = dense[:-1], dense[1:]
+
+        def chunk(c):  # the n lowest bounds not yet checked, checked exactly
+            _, low, left, _ = c
+            neg, idx = jax.lax.top_k(-left, n)
+            a, b = a_all[idx], b_all[idx]
+            e = piece_clearance(a, b, padded, height, width)
+            short = jnp.sum((b - a) ** 2, -1) <= (1.0 + 1e-6) ** 2
+            low = jnp.minimum(low, jnp.min(jnp.where(short, e, -neg)))
+            left = left.at[idx].set(jnp.inf)
+            return jnp.min(left), low, left, c[3] + 1
+
+        def more(c):
+            nxt, low, _, rounds = c
+            return (nxt < low) & (rounds * n < p)
+
+        # The first round outside the loop: usually the loop then runs no round at all.
+        first = chunk((None, jnp.asarray(jnp.inf, bound.dtype), bound, jnp.asarray(0)))
+        nxt, low, _, _ = jax.lax.while_loop(more, chunk, first)
+        return jnp.maximum(jnp.minimum(low, nxt), 0.0)
+
+    return jax.vmap(one)(dense, bound).reshape(lead)
 
 
 def lipschitz_clearance(path, padded, height, width, *, samples: int = 4):

@@ -73,13 +73,16 @@ def _sweep_down(d, costs):
     cv, cl, cr = costs
     w = d.shape[1]
 
-    def body(prev, x):  # prev: the row above, padded with inf on both sides
-        row, a, b, c = x
-        new = jnp.minimum(jnp.minimum(row, prev[1:-1] + a),
-                          jnp.minimum(prev[:-2] + b, prev[2:] + c))
-        return jnp.pad(new, 1, constant_values=jnp.inf), new
+    inf = jnp.full((1,), jnp.inf, d.dtype)
 
-    _, out = jax.lax.scan(body, jnp.full((w + 2,), jnp.inf, d.dtype), (d, cv, cl, cr))
+    def body(prev, x):  # prev: the updated row above
+        row, a, b, c = x
+        left = jnp.concatenate([inf, prev[:-1]])  # prev[c - 1]
+        right = jnp.concatenate([prev[1:], inf])  # prev[c + 1]
+        new = jnp.minimum(jnp.minimum(row, prev + a), jnp.minimum(left + b, right + c))
+        return new, new
+
+    _, out = jax.lax.scan(body, jnp.full((w,), jnp.inf, d.dtype), (d, cv, cl, cr))
     return out
 
 

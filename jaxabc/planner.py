@@ -897,7 +897,18 @@ def _solve_batch_routed(batch, keys, params, config, still=False):
 
 def _route_batch(scenes, keys, buffer, crab, window, mode="length"):
     del keys  # map_batch passes keys; the route search is deterministic
-    return jax.vmap(lambda s: _route_and_anchors(s, buffer, window, mode, crab))(scenes)
+
+    def one(s):
+        return _route_and_anchors(s, buffer, window, mode, crab)
+
+    if jax.default_backend() == "cpu":
+        # One scene after another: the searches are while loops (sweeps until the field
+        # settles, a walk until the goal), and vmapped, every scene of a chunk would run as
+        # many rounds as the slowest one, on arrays laid out for the batch. On 2 CPU cores
+        # sizing 16 Berlin_1_256 scenes went from 18.1 to 7.7 ms per scene (no slower on
+        # 20x20), with the same results bit for bit (``benchmarks/movingai.py`` profiles it).
+        return jax.lax.map(one, scenes)
+    return jax.vmap(one)(scenes)
 
 
 def solve_batch(scenes: Scene, keys=None, config: Config | None = None,

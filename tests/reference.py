@@ -330,8 +330,9 @@ def _point_segment_distance(pts, a, b):
 # --------------------------------------------------------------------------------------------
 
 
-def _corner_vertices(grid, eps):
-    """Convex corners of the blocked region (map outside included), pushed out by ``2 * eps``.
+def _corner_vertices(grid, eps, push=None):
+    """Convex corners of the blocked region (map outside included), pushed out by ``2 * eps``
+    (or ``push``) along each axis.
 
     A lattice point is a convex corner exactly when one of its four surrounding cells is blocked
     (cells outside the map count as blocked). Two blocked cells sharing an edge give a flat
@@ -349,11 +350,12 @@ def _corner_vertices(grid, eps):
     nw, ne = pad[:-1, :-1], pad[:-1, 1:]
     sw, se = pad[1:, :-1], pad[1:, 1:]
     count = nw.astype(int) + ne + sw + se
+    off = 2.0 * eps if push is None else float(push)
     verts, dirs = [], []
     for quad, (dx, dy) in ((ne, (1, 1)), (nw, (-1, 1)), (se, (1, -1)), (sw, (-1, -1))):
         i, j = np.nonzero((count == 1) & quad)
-        xs = j.astype(np.float64) - 2.0 * eps * dx
-        ys = (h - i).astype(np.float64) - 2.0 * eps * dy
+        xs = j.astype(np.float64) - off * dx
+        ys = (h - i).astype(np.float64) - off * dy
         verts.append(np.stack([xs, ys], axis=1))
         dirs.append(np.tile(np.array([dx, dy], dtype=np.float64), (len(i), 1)))
     return np.concatenate(verts), np.concatenate(dirs)
@@ -383,9 +385,9 @@ def _tangent_at(u, dirs, tol=1e-3):
 
 
 @functools.lru_cache(maxsize=8)
-def _corner_graph_cached(shape, data, eps, prune):
+def _corner_graph_cached(shape, data, eps, prune, push=None):
     grid = np.frombuffer(data, dtype=bool).reshape(shape)
-    verts, dirs = _corner_vertices(grid, eps)
+    verts, dirs = _corner_vertices(grid, eps, push)
     boxes = _blocked_boxes(grid)
     boxes = boxes + np.array([-eps, eps, -eps, eps])
     ia, ib = np.triu_indices(len(verts), k=1)
@@ -403,13 +405,14 @@ def _corner_graph_cached(shape, data, eps, prune):
     return verts, dirs, boxes, ia, ib, wgt
 
 
-def _corner_graph(grid, eps, prune):
-    """Visibility graph among corner vertices; cached per (grid, eps, prune)."""
+def _corner_graph(grid, eps, prune, push=None):
+    """Visibility graph among corner vertices; cached per (grid, eps, prune, push)."""
     grid = np.ascontiguousarray(grid, dtype=bool)
-    return _corner_graph_cached(grid.shape, grid.tobytes(), float(eps), bool(prune))
+    return _corner_graph_cached(grid.shape, grid.tobytes(), float(eps), bool(prune),
+                                None if push is None else float(push))
 
 
-def any_angle_shortest(grid, start_xy, goal_xy, eps=1e-6, prune=True):
+def any_angle_shortest(grid, start_xy, goal_xy, eps=1e-6, prune=True, push=None):
     """Euclidean shortest path length among the blocked cells, by an exact visibility graph.
 
     Blocked cells are closed squares inflated by ``eps``, and the path must stay inside
@@ -427,6 +430,8 @@ def any_angle_shortest(grid, start_xy, goal_xy, eps=1e-6, prune=True):
         eps: inflation of the blocked cells and of the map border.
         prune: keep only edges tangent to the obstacle at their corner ends (standard reduced
             visibility graph; same answer, fewer segment tests). ``False`` tests all pairs.
+        push: how far each corner vertex sits off its cell corner along each axis (default
+            ``2 * eps``); it must exceed ``eps`` so that the vertices lie outside the boxes.
 
     Returns:
         The length, or ``math.inf`` when the goal is unreachable or the start or goal lies in an
@@ -436,7 +441,9 @@ def any_angle_shortest(grid, start_xy, goal_xy, eps=1e-6, prune=True):
     h, w = grid.shape
     s = np.asarray(start_xy, dtype=np.float64).reshape(2)
     g = np.asarray(goal_xy, dtype=np.float64).reshape(2)
-    verts, dirs, boxes, ia, ib, wgt = _corner_graph(grid, eps, prune)
+    if push is not None and not push > eps:
+        raise ValueError(f"push={push} must exceed eps={eps}")
+    verts, dirs, boxes, ia, ib, wgt = _corner_graph(grid, eps, prune, push)
 
     def free(pt):
         if not (eps <= pt[0] <= w - eps and eps <= pt[1] <= h - eps):
@@ -866,3 +873,25 @@ def time_optimal_lattice(grid, start_xy, goal_xy, field, speed, *, margin=0.1,
         path.append(nodes[k])
         k = pred[k]
     return float(dist[n_lat + 1]), np.asarray(path[::-1])
+
+
+def margin_length_bound(grid, start_xy, goal_xy, margin):
+    """A lower bound on the length of every path that keeps ``margin`` from the blocked cells
+    and the map border.
+
+    Such a path keeps a Euclidean distance of at least ``margin`` from every blocked cell, so
+    an L-infinity distance of at least ``d = margin / sqrt(2)``: it never enters the open
+    cells inflated by ``d``, nor leaves ``[d, W - d] x [d, H - d]``. The shortest path among
+    those inflated cells is a lower bound. It is computed with :func:`any_angle_shortest` on
+    cells inflated by a little less than ``d`` and vertices at their corners pushed out to
+    ``d``, which overestimates that shortest path by under ``3e-5`` per bend; ``1e-3`` is
+    taken off for that.
+
+    Returns:
+        The bound (``math.inf`` where the goal cannot be reached at all).
+    """
+    d = float(margin) / SQRT2
+    if d <= 1e-5:
+        return any_angle_shortest(grid, start_xy, goal_xy)
+    length = any_angle_shortest(grid, start_xy, goal_xy, eps=d - 1e-5, push=d)
+    return max(length - 1e-3, 0.0)

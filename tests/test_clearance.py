@@ -117,6 +117,45 @@ def test_certify_long_polyline_is_conservative():
     assert float(_certify(path, padded, 6, 6, 10)) == 0.0  # pieces > 1 cell: not certified
 
 
+@functools.partial(jax.jit, static_argnums=(2, 3, 4, 5))
+def _certify_fast(path, padded, h, w, extra, exact):
+    return clearance.certify_fast(path, padded, h, w, extra, exact=exact)
+
+
+def test_certify_fast_is_exact_along_a_wall():
+    """A path that runs close to a wall for its whole length: most pieces have Lipschitz bounds
+    below the clearance, more than one round of exact checks holds, and the result is still
+    the exact clearance (an earlier version returned the 33rd-lowest bound, 0.05 here)."""
+    g = np.zeros((5, 40), bool)
+    g[0, :] = g[4, :] = True  # a corridor y in [1, 4]
+    xs = np.arange(40) + 0.5
+    path = np.stack([xs, np.where(np.arange(40) % 2, 1.2, 1.25)], 1)
+    want = ref.polyline_clearance(g, path)
+    assert want == pytest.approx(0.2)
+    padded = clearance.pad_blocked(g)
+    bounds = np.asarray(clearance.lipschitz_clearance(
+        clearance.densify(jnp.asarray(path, jnp.float32), 60), padded, 5, 40, samples=2))
+    assert np.sum(bounds < want - 0.05) > 64  # so 32 exact pieces a round cannot settle it
+    for exact in (4, 32):
+        got = float(_certify_fast(jnp.asarray(path, jnp.float32), padded, 5, 40, 60, exact))
+        assert got == pytest.approx(want, abs=1e-4)
+
+
+def test_certify_fast_matches_reference():
+    rng = np.random.default_rng(5)
+    h, w = 10, 14
+    g = _random_grid(rng, h, w, 0.2)
+    polys = _random_polylines(rng, h, w, 200, 5, 1.2)
+    padded = clearance.pad_blocked(g)
+    got = np.asarray(_certify_fast(jnp.asarray(polys), padded, h, w, 24, 3))
+    want = np.array([ref.polyline_clearance(g, p.astype(np.float64)) for p in polys])
+    lengths = np.linalg.norm(np.diff(polys.astype(np.float64), axis=1), axis=2).sum(1)
+    assert np.all(got <= want + 1e-5)
+    short = lengths <= 24 * 0.999
+    assert short.sum() > 50 and np.any(want[short] == 0) and np.any(want[short] > 0.05)
+    np.testing.assert_allclose(got[short], np.minimum(want[short], 1.5), atol=1e-4)
+
+
 def test_certify_catches_corner_pinch():
     # Two blocked cells that touch only at a corner: a path through that point has clearance 0.
     g = np.zeros((4, 4), bool)

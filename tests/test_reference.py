@@ -205,6 +205,38 @@ def test_any_angle_eps_converges():
 # --------------------------------------------------------------------------------------------
 
 
+def _over_a_cell(start, cell_top_left, goal, m, steps=32):
+    """A polyline from ``start`` over the top of a unit cell to ``goal``: quarter circles
+    round its two top corners, their chords ``m`` from the corner (vertices at radius
+    ``m / cos(step / 2)``), joined along the top at height ``m / cos(step / 2)``."""
+    pts = [np.asarray(start, float)]
+    x0, y1 = cell_top_left
+    for c, a in (((x0, y1), np.linspace(np.pi, np.pi / 2, steps + 1)),
+                 ((x0 + 1.0, y1), np.linspace(np.pi / 2, 0.0, steps + 1))):
+        r = m / np.cos((a[0] - a[1]) / 2)
+        pts += list(np.asarray(c, float) + r * np.stack([np.cos(a), np.sin(a)], 1))
+    pts.append(np.asarray(goal, float))
+    return np.array(pts)
+
+
+def test_margin_length_bound_between_any_angle_and_a_margin_path():
+    g = np.zeros((9, 9), bool)
+    g[4, 4] = True  # x in [4, 5], y in [4, 5]
+    s, t, m = (0.5, 4.5), (8.5, 4.5), 0.1
+    aa = ref.any_angle_shortest(g, s, t)
+    assert aa == pytest.approx(2 * math.hypot(3.5, 0.5) + 1, abs=1e-4)
+    lb = ref.margin_length_bound(g, s, t, m)
+    path = _over_a_cell(s, (4.0, 5.0), t, m)
+    assert ref.polyline_clearance(g, path) >= m - 1e-9  # a path that keeps the margin
+    upper = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    assert aa + 0.01 < lb <= upper
+    assert upper - lb < 0.15
+    # No margin: the plain optimum.
+    assert ref.margin_length_bound(g, s, t, 0.0) == pytest.approx(aa)
+    with pytest.raises(ValueError, match="push"):
+        ref.any_angle_shortest(g, s, t, eps=0.1, push=0.1)
+
+
 def test_point_clearance_hand_values():
     g = np.zeros((5, 5), dtype=bool)
     g[2, 2] = True  # box [2, 3] x [2, 3]
