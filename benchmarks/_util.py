@@ -45,6 +45,11 @@ def machine() -> str:
             f"jax {jax.__version__} on {jax.default_backend()}")
 
 
+def load_note() -> str:
+    """The 1-minute load average now, for a machine line (a figure, not a claim)."""
+    return f"load average {os.getloadavg()[0]:.1f} at the end"
+
+
 def table(header, rows) -> str:
     """A Markdown table."""
     out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]

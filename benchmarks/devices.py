@@ -84,7 +84,7 @@ def main():
                      f"{args.batch / r['run']:.0f}", f"{base['run'] / r['run']:.2f}x",
                      f"{np.mean(r['feasible']) * 100:.1f} %" + ("" if same else " (differs)"),
                      f"{np.max(np.abs(ln - l0) / l0):.1e}"])
-    print(f"machine: {base['machine']} (shared with other jobs while measured); "
+    print(f"machine: {base['machine']} ({_util.load_note()}); "
           f"{base['platform']} devices")
     print(f"batch: {args.batch} random 20x20 scenes, default config, one solve_batch call "
           f"sharded over the devices; medians of {args.repeats} runs after compilation")

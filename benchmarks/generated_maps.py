@@ -17,6 +17,8 @@ sizes, from its own seeded generators (NumPy only; nothing here is in the librar
   open region kept;
 * ``city-512``: a 512x512 city, for the seed search at twice Berlin's size.
 
+``--fig`` draws each map with the planned path of its first scenario.
+
 Each map gets ``--n`` scenarios: random goal cells in the largest free region, each with the
 free cell farthest from it (8-connected, no corner cutting) as the start, so the routes cross
 most of the map. All scenarios of a map are solved in one ``solve_batch`` with ``Config()``
@@ -247,7 +249,7 @@ def run(name, args, cfg):
            sized.waypoints, f"{max(first - t, 0):.1f}", f"{1000 * t / n:.1f}",
            f"{1000 * t_size / n:.1f}", f"{100 * t_size / t:.0f} %", f"{rss:.2f}"]
     print(" | ".join(str(c) for c in row), f"(references {t_ref:.0f} s)", flush=True)
-    return row, grid
+    return row, (grid, np.asarray(res.path[0], float))
 
 
 def main(argv=None):
@@ -271,9 +273,9 @@ def main(argv=None):
     cfg = jaxabc.Config()
     rows, grids = [], []
     for m in names:
-        row, grid = run(m, args, cfg)
+        row, drawn = run(m, args, cfg)
         rows.append(row)
-        grids.append((m, grid))
+        grids.append((m, *drawn))
     text = (f"machine: {_util.machine()}  \n"
             f"config: jaxabc.Config() (waypoints auto), margin {args.margin}, seed "
             f"{args.seed}, {args.n} scenarios per map in one solve_batch; compile s = first "
@@ -286,8 +288,10 @@ def main(argv=None):
         import matplotlib.pyplot as plt
 
         fig, axes = plt.subplots(1, len(grids), figsize=(2.2 * len(grids), 2.4))
-        for ax, (m, g) in zip(np.atleast_1d(axes), grids, strict=True):
-            ax.imshow(g, cmap="gray_r", interpolation="nearest")
+        for ax, (m, g, path) in zip(np.atleast_1d(axes), grids, strict=True):
+            h, w = g.shape
+            ax.imshow(g, cmap="gray_r", interpolation="nearest", extent=(0, w, 0, h))
+            ax.plot(path[:, 0], path[:, 1], color="tab:red", lw=0.8)
             ax.set_title(m, fontsize=8)
             ax.set_axis_off()
         fig.tight_layout()

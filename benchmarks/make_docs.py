@@ -51,7 +51,12 @@ def sections(quick: bool, peers_python: str | None):
         ("peers", "Against MealPy's OriginalABC and the grid / any-angle optima", "peers.py",
          peers),
         ("movingai", "MovingAI benchmark maps", "movingai.py",
-         ["--n", "10", "--n-arena", "10", "--n-large", "8"] if q else []),
+         ["--n", "10", "--n-arena", "10", "--n-large", "8"] if q
+         else ["--n-large", "16", "--skip", "16"]),
+        ("generated_maps", "Generated maps nothing was tuned on: rooms, mazes, caves, cities "
+         "up to 512x512", "generated_maps.py",
+         ["--maps", "rooms-64,maze-64", "--n", "4", "--repeats", "1"] if q
+         else ["--fig", str(FIG / "generated_maps.png")]),
         ("movers_speed", "Moving obstacles: 1000 rollouts, before and after", "movers.py",
          ["--only", "speed"] + (["--speed-rollouts", "50"] if q
                                 else ["--envs", "3", "--before-rollouts", "100"])),

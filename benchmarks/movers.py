@@ -49,9 +49,9 @@ import jaxabc
 from jaxabc import avoidance
 
 try:
-    from _util import machine, table
+    from _util import load_note, machine, table
 except ImportError:  # run as a module
-    from benchmarks._util import machine, table
+    from benchmarks._util import load_note, machine, table
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -407,7 +407,7 @@ def main():
     def emit(s=""):
         print(s, flush=True)
 
-    emit(f"Machine: {machine()} (shared with other jobs).\n")
+    emit(f"Machine: {machine()} ({load_note()}).\n")
     if args.only in (None, "speed"):
         speed(args, emit)
     if args.only in (None, "plan"):

@@ -70,7 +70,7 @@ def main():
     feas = float(np.mean(np.asarray(res.feasible)))
     res_bytes = sum(np.asarray(a).nbytes for a in res)
 
-    print(f"machine: {_util.machine()} (shared with other jobs while measured)")
+    print(f"machine: {_util.machine()} ({_util.load_note()})")
     print(f"{args.n} scenes of 20x20 ({args.unique} distinct random maps tiled, one key per "
           f"scene), default config; {n_chunks} chunks of {size}; compile + first chunk "
           f"{comp:.1f} s")

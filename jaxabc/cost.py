@@ -348,6 +348,56 @@ def gradient_cost(x, scene: Scene, params: CostParams, *, waypoints: int, active
     return jnp.sum(seg, -1)
 
 
+def closest_approach_penalty(poly, scene: Scene, params: CostParams, samples: int):
+    """The obstacle penalty at each segment's closest approach, as one more sample.
+
+    The penalty samples the midpoints of ``samples`` equal pieces of each segment, so a
+    long segment that grazes an obstacle corner between two samples goes unseen, and the
+    polish, pulling the path taut, drives it into the margin there (on 64x64 mazes a quarter
+    of the polished paths missed the margin by about 0.005 and were dropped). Here the
+    lowest-``sdf`` sample is refined on a grid 4x finer around it (no gradient through the
+    search) and the penalty is taken at that point (with its gradient), weighted like one
+    of the segment's samples. The planner's polish adds it, times
+    :data:`jaxabc.planner.DIP_WEIGHT`, to :func:`gradient_cost`.
+
+    Args:
+      poly: ``(..., K + 2, 2)`` polygons from start to goal.
+      scene: an unbatched :class:`Scene`.
+      params: the cost's ``weight`` and ``buffer``.
+      samples: the cost's penalty samples per segment.
+
+    Returns:
+      ``(...)`` the penalty.
+
+    Examples:
+      >>> import jax.numpy as jnp, jaxabc
+      >>> scene = jaxabc.scenes.paper(1)
+      >>> poly = jnp.stack([scene.start, scene.goal])[None]  # straight through the map
+      >>> p = jaxabc.cost.closest_approach_penalty(poly, scene, jaxabc.CostParams(), 16)
+      >>> p.shape, bool(p[0] > 0)
+      ((1,), True)
+    """
+    sg = jax.lax.stop_gradient
+    h = scene.shape[0]
+    a, b = poly[..., :-1, :], poly[..., 1:, :]
+    a0, b0 = sg(a), sg(b)
+    t = (jnp.arange(samples, dtype=poly.dtype) + 0.5) / samples
+
+    def lowest(tt):  # tt (..., K + 1, n): the t of the lowest sdf along each segment
+        pts = a0[..., None, :] + tt[..., None] * (b0 - a0)[..., None, :]
+        j = jnp.argmin(sdf_lookup(pts, scene.sdf, h), -1)
+        return jnp.take_along_axis(tt, j[..., None], -1)[..., 0]
+
+    coarse = lowest(jnp.broadcast_to(t, a.shape[:-1] + (samples,)))
+    fine = jnp.clip(coarse[..., None] + (jnp.arange(9, dtype=poly.dtype) - 4) / (4 * samples),
+                    0.0, 1.0)
+    ts = lowest(fine)
+    pt = a + ts[..., None] * (b - a)
+    viol = jax.nn.relu(scene.margin + params.buffer - sdf_lookup(pt, scene.sdf, h))
+    length = jnp.sqrt(jnp.sum((b - a) ** 2, -1) + 1e-12)
+    return params.weight * jnp.sum(length * viol, -1) / samples
+
+
 def polygon(waypoints, scene: Scene):
     """``(..., K, 2)`` interior waypoints -> ``(..., K + 2, 2)`` polygon from start to goal."""
     lead = waypoints.shape[:-2]

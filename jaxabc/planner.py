@@ -17,6 +17,7 @@ from jaxabc.cost import (
     OBJECTIVES,
     CostParams,
     PathObjective,
+    closest_approach_penalty,
     gradient_cost,
     path_length,
     path_objective,
@@ -100,6 +101,7 @@ class Params(NamedTuple):
     smooth_spread: Any = 0.5  # initial corner spread of the smoother, [0, 0.5]
     limit: Any = None  # trials before abandonment (int); None: Config.abandon_limit
     polish_rate: Any = 0.03  # initial Adam step of the gradient polish, cells
+    polish_buffer: Any = 0.03  # the polish's penalty_buffer (it also sees each closest approach)
 
     def sweep(self, **values) -> Params:
         """A batch of parameter sets: the given leaves are ``(N,)`` arrays, every other leaf
@@ -201,6 +203,9 @@ class Config:
       polish_rate: initial Adam step of the polish, cells (cosine-decayed to 0).
       polish_samples: obstacle-penalty samples per segment in the polish's cost (default
         16, as many as the colony's own cost).
+      polish_buffer: the ``penalty_buffer`` of the polish's cost (default 0.03). The polish
+        also takes the penalty at each segment's closest approach to an obstacle, which the
+        samples can miss, so it needs less of a buffer than the colony's cost.
 
     ``guide``, ``screen_*`` and ``mover_*`` belong to iabc: under ``variant="abc"`` a value
     other than the default is rejected.
@@ -232,6 +237,7 @@ class Config:
     polish: int = 150
     polish_rate: float = _P.polish_rate
     polish_samples: int = 16
+    polish_buffer: float = _P.polish_buffer
     seed_window: int | None = None
     seed_tighten: int | None = None
 
@@ -284,7 +290,7 @@ class Config:
                              f"{self.smooth_spread!r}")
         for name in ("penalty_weight", "penalty_buffer", "init_noise", "guide", "screen_usv",
                      "screen_line", "mover_weight", "mover_clearance", "mover_horizon",
-                     "polish_rate"):
+                     "polish_rate", "polish_buffer"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"Config.{name}: expected a finite number >= 0, got {v!r}")
@@ -515,13 +521,26 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
     return jnp.clip(x0, lower, upper), glen, jnp.clip(base.reshape(-1), lower, upper)
 
 
+# Weight of the closest-approach penalty in the polish, relative to one penalty sample.
+# DIP_WEIGHT and Params.polish_buffer were chosen together on the seed-7 random 20x20 set and
+# seed-0 maps of benchmarks/generated_maps.py (maze-64, rooms-64, city-256).
+DIP_WEIGHT = 0.3
+
+
 def _polished(scene: Scene, cfg: Config, p: Params, still: bool, x0, lo, hi):
-    """The colony's best source after ``cfg.polish`` gradient steps on the path cost."""
+    """The colony's best source after ``cfg.polish`` gradient steps on the path cost (with
+    the penalty also taken at each segment's closest approach,
+    :func:`jaxabc.cost.closest_approach_penalty`)."""
     params, active = _objective_params(
         scene, cfg.replace(penalty_samples=cfg.polish_samples), p, still)
+    k = cfg.waypoints
+
+    params = params._replace(buffer=p.polish_buffer)
 
     def cost_fn(x):
-        return gradient_cost(x, scene, params, waypoints=cfg.waypoints, active=active)
+        poly = polygon(x.reshape(x.shape[:-1] + (k, 2)), scene)
+        return (gradient_cost(x, scene, params, waypoints=k, active=active)
+                + DIP_WEIGHT * closest_approach_penalty(poly, scene, params, cfg.polish_samples))
 
     x, _ = _polish.polish(cost_fn, x0, lo, hi, steps=cfg.polish, learning_rate=p.polish_rate)
     return x

@@ -567,15 +567,25 @@ def polyline_clearance(grid, path):
     boxes = _blocked_boxes(grid)
     if len(path) == 1 or len(boxes) == 0 or best == 0.0:
         return best
-    a, b = path[:-1], path[1:]
-    if _any_segment_hits(a, b, boxes, closed=True).any():
-        return 0.0
-    corners = np.concatenate(
-        [boxes[:, [0, 2]], boxes[:, [0, 3]], boxes[:, [1, 2]], boxes[:, [1, 3]]]
-    )
-    chunk = max(1, _BLOCK // len(a))
-    for s in range(0, len(corners), chunk):
-        best = min(best, float(_point_segment_distance(corners[s : s + chunk], a, b).min()))
+    # Segments in runs of 256; a box farther than ``best`` (in x or y) from a run's bounding
+    # box is farther than ``best`` from all its segments and cannot lower the minimum.
+    for s0 in range(0, len(path) - 1, 256):
+        n = min(256, len(path) - 1 - s0)
+        a, b = path[s0:s0 + n], path[s0 + 1:s0 + 1 + n]
+        lo = np.minimum(a, b).min(0) - best
+        hi = np.maximum(a, b).max(0) + best
+        near = boxes[(boxes[:, 1] >= lo[0]) & (boxes[:, 0] <= hi[0])
+                     & (boxes[:, 3] >= lo[1]) & (boxes[:, 2] <= hi[1])]
+        if len(near) == 0:
+            continue
+        if _any_segment_hits(a, b, near, closed=True).any():
+            return 0.0
+        corners = np.concatenate(
+            [near[:, [0, 2]], near[:, [0, 3]], near[:, [1, 2]], near[:, [1, 3]]]
+        )
+        chunk = max(1, _BLOCK // len(a))
+        for s in range(0, len(corners), chunk):
+            best = min(best, float(_point_segment_distance(corners[s : s + chunk], a, b).min()))
     return best
 
 

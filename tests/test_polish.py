@@ -47,8 +47,16 @@ def polished(small_cfg, key):
 
 
 def test_polish_after_the_same_colony_gives_certified_cheaper_paths(polished, small_cfg):
-    # The cost the polish descends: the colony's, with the polish's penalty samples.
-    dense = small_cfg.replace(penalty_samples=small_cfg.polish_samples).cost_params
+    # The cost the polish descends: the colony's, with the polish's penalty samples and
+    # buffer, plus the penalty at each segment's closest approach.
+    dense = small_cfg.replace(penalty_samples=small_cfg.polish_samples,
+                              penalty_buffer=small_cfg.polish_buffer).cost_params
+
+    def descended(poly, scene):
+        dip = jaxabc.cost.closest_approach_penalty(poly, scene, dense, small_cfg.polish_samples)
+        return (float(jaxabc.path_cost(poly[1:-1], scene, dense))
+                + jaxabc.planner.DIP_WEIGHT * float(dip))
+
     gain = []
     for scene, base, pol in polished:
         # The colony ran exactly as without the polish.
@@ -60,9 +68,7 @@ def test_polish_after_the_same_colony_gives_certified_cheaper_paths(polished, sm
         assert ref.polyline_clearance(grid, np.asarray(pol.path, float)) >= 0.1 - 1e-5
         np.testing.assert_array_equal(pol.path[0], scene.start)
         np.testing.assert_array_equal(pol.path[-1], scene.goal)
-        c_pol = float(jaxabc.path_cost(pol.waypoints[1:-1], scene, dense))
-        c_base = float(jaxabc.path_cost(base.waypoints[1:-1], scene, dense))
-        gain.append(c_base - c_pol)
+        gain.append(descended(base.waypoints, scene) - descended(pol.waypoints, scene))
     # The polish lowers the cost it descends (never raising it by more than rounding).
     assert min(gain) > -1e-3 and sum(gain) > 0.01, gain
 

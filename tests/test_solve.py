@@ -414,7 +414,7 @@ def test_params_are_the_config_numbers():
     assert float(p.smooth_spread) == 0.25 and p.limit.dtype == jnp.int32
     # One source of defaults: Config, Params and CostParams agree.
     d, c = jaxabc.Config(), jaxabc.CostParams()
-    for name in jaxabc.planner.NUMBERS[:-1]:
+    for name in jaxabc.planner.NUMBERS:
         assert getattr(d, name) == getattr(jaxabc.Params(), name), name
     assert (d.penalty_weight, d.penalty_buffer, d.penalty_samples, d.max_crab) == (
         c.weight, c.buffer, c.samples, c.max_crab)
