@@ -257,7 +257,7 @@ def certify(path, padded, height, width, extra: int):
 
 
 def certify_fast(path, padded, height, width, extra: int, *, exact: int = 32,
-                 samples: int = 2):
+                 samples: int = 2, target=None):
     """Certified lower bound of the clearance of a polyline ``(..., M, 2)`` (capped at
     ``PIECE_CAP``), at a fraction of the cost of :func:`certify`.
 
@@ -270,6 +270,11 @@ def certify_fast(path, padded, height, width, extra: int, *, exact: int = 32,
     one round usually settles it: only the pieces near the closest approaches have low
     bounds. A path that runs close to walls for long stretches (a narrow maze) takes more
     rounds; under ``vmap`` a batch takes as many as its slowest path.
+
+    ``target``: when only ``clearance >= target`` matters (certifying a margin), the rounds
+    also stop once every piece not yet checked has a bound of at least ``target``, or once a
+    checked piece falls below it. The result is then still a lower bound, and at least
+    ``target`` exactly when :func:`certify` gives at least ``target``.
 
     Returns:
       ``(...)`` a lower bound of the smallest clearance along the polyline, ``>= 0``.
@@ -308,7 +313,10 @@ def certify_fast(path, padded, height, width, extra: int, *, exact: int = 32,
 
         def more(c):
             nxt, low, _, rounds = c
-            return (nxt < low) & (rounds * n < p)
+            go = (nxt < low) & (rounds * n < p)
+            if target is not None:
+                go = go & (nxt < target) & (low >= target)
+            return go
 
         # The first round outside the loop: usually the loop then runs no round at all.
         first = chunk((None, jnp.asarray(jnp.inf, bound.dtype), bound, jnp.asarray(0)))

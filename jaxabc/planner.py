@@ -203,9 +203,10 @@ class Config:
       polish_rate: initial Adam step of the polish, cells (cosine-decayed to 0).
       polish_samples: obstacle-penalty samples per segment in the polish's cost (default
         16, as many as the colony's own cost).
-      polish_buffer: the ``penalty_buffer`` of the polish's cost (default 0.03). The polish
-        also takes the penalty at each segment's closest approach to an obstacle, which the
-        samples can miss, so it needs less of a buffer than the colony's cost.
+      polish_buffer: the ``penalty_buffer`` of the polish's cost on maps larger than
+        :data:`DIP_FROM` cells on a side (default 0.03). There the polish also takes the
+        penalty at each segment's closest approach to an obstacle, which the samples can
+        miss, so it needs less of a buffer than the colony's cost.
 
     ``guide``, ``screen_*`` and ``mover_*`` belong to iabc: under ``variant="abc"`` a value
     other than the default is rejected.
@@ -525,22 +526,32 @@ def _initial_sources(key, scene: Scene, cfg: Config, p: Params, lower, upper, ro
 # DIP_WEIGHT and Params.polish_buffer were chosen together on the seed-7 random 20x20 set and
 # seed-0 maps of benchmarks/generated_maps.py (maze-64, rooms-64, city-256).
 DIP_WEIGHT = 0.3
+# ... on maps larger than this many cells on a side. On 20x20 maps it changed no median length
+# by more than 0.1 % (seeds 7, 11 and 1234) and made the polish twice as slow.
+DIP_FROM = 32
 
 
 def _polished(scene: Scene, cfg: Config, p: Params, still: bool, x0, lo, hi):
-    """The colony's best source after ``cfg.polish`` gradient steps on the path cost (with
-    the penalty also taken at each segment's closest approach,
-    :func:`jaxabc.cost.closest_approach_penalty`)."""
+    """The colony's best source after ``cfg.polish`` gradient steps on the path cost (on maps
+    larger than :data:`DIP_FROM` with the penalty also taken at each segment's closest
+    approach, :func:`jaxabc.cost.closest_approach_penalty`, and ``polish_buffer``)."""
     params, active = _objective_params(
         scene, cfg.replace(penalty_samples=cfg.polish_samples), p, still)
     k = cfg.waypoints
 
-    params = params._replace(buffer=p.polish_buffer)
+    if max(scene.shape) <= DIP_FROM:  # small maps: short segments, the samples suffice
 
-    def cost_fn(x):
-        poly = polygon(x.reshape(x.shape[:-1] + (k, 2)), scene)
-        return (gradient_cost(x, scene, params, waypoints=k, active=active)
-                + DIP_WEIGHT * closest_approach_penalty(poly, scene, params, cfg.polish_samples))
+        def cost_fn(x):
+            return gradient_cost(x, scene, params, waypoints=k, active=active)
+
+    else:
+        params = params._replace(buffer=p.polish_buffer)
+
+        def cost_fn(x):
+            poly = polygon(x.reshape(x.shape[:-1] + (k, 2)), scene)
+            return (gradient_cost(x, scene, params, waypoints=k, active=active)
+                    + DIP_WEIGHT * closest_approach_penalty(poly, scene, params,
+                                                            cfg.polish_samples))
 
     x, _ = _polish.polish(cost_fn, x0, lo, hi, steps=cfg.polish, learning_rate=p.polish_rate)
     return x
@@ -570,7 +581,7 @@ def _travel_time(path, scene: Scene, extra: int, max_crab, still: bool):
 def _clear_and_sailable(poly, scene: Scene, padded, extra: int, max_crab, still=False):
     """Whether the polygon ``(K + 2, 2)`` is certified clear and can be sailed."""
     h, w = scene.shape
-    clear = clearance.certify_fast(poly, padded, h, w, extra)
+    clear = clearance.certify_fast(poly, padded, h, w, extra, target=scene.margin)
     sail = jnp.isfinite(_travel_time(poly, scene, extra, max_crab, still))
     return _certified(clear, scene.margin) & sail
 
@@ -652,7 +663,7 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     poly = jnp.where(same, polygon(still_x.reshape(k, 2), scene), poly)
     path = jnp.where(same, jnp.broadcast_to(scene.start, path.shape).astype(path.dtype), path)
     cost = jnp.where(same, colony.clean(objective.full(still_x[None])[0][0]), cost)
-    clear = clearance.certify_fast(path, padded, h, w, extra)
+    clear = clearance.certify_fast(path, padded, h, w, extra, target=scene.margin)
     ttime = _travel_time(path, scene, extra, p.max_crab, still)
     ttime = jnp.where(same, 0.0, ttime)
     feasible = _certified(clear, scene.margin) & jnp.isfinite(ttime)

@@ -49,13 +49,13 @@ def polished(small_cfg, key):
 def test_polish_after_the_same_colony_gives_certified_cheaper_paths(polished, small_cfg):
     # The cost the polish descends: the colony's, with the polish's penalty samples and
     # buffer, plus the penalty at each segment's closest approach.
-    dense = small_cfg.replace(penalty_samples=small_cfg.polish_samples,
-                              penalty_buffer=small_cfg.polish_buffer).cost_params
+    # (On the paper's 20x20 maps, no larger than planner.DIP_FROM, that is the colony's cost
+    # with the polish's penalty samples.)
+    assert max(jaxabc.scenes.paper(1).shape) <= jaxabc.planner.DIP_FROM
+    dense = small_cfg.replace(penalty_samples=small_cfg.polish_samples).cost_params
 
     def descended(poly, scene):
-        dip = jaxabc.cost.closest_approach_penalty(poly, scene, dense, small_cfg.polish_samples)
-        return (float(jaxabc.path_cost(poly[1:-1], scene, dense))
-                + jaxabc.planner.DIP_WEIGHT * float(dip))
+        return float(jaxabc.path_cost(poly[1:-1], scene, dense))
 
     gain = []
     for scene, base, pol in polished:
