@@ -248,7 +248,8 @@ def run(name, args, cfg):
            "-" if np.isnan(ra).all() else f"{np.max(ra):.3f}", f"{clear.min():.3f}",
            sized.waypoints, f"{max(first - t, 0):.1f}", f"{1000 * t / n:.1f}",
            f"{1000 * t_size / n:.1f}", f"{100 * t_size / t:.0f} %", f"{rss:.2f}"]
-    print(" | ".join(str(c) for c in row), f"(references {t_ref:.0f} s)", flush=True)
+    print(" | ".join(str(c) for c in row), f"(references {t_ref:.0f} s)", file=sys.stderr,
+          flush=True)
     return row, (grid, np.asarray(res.path[0], float))
 
 

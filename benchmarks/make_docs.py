@@ -56,7 +56,7 @@ def sections(quick: bool, peers_python: str | None):
         ("generated_maps", "Generated maps nothing was tuned on: rooms, mazes, caves, cities "
          "up to 512x512", "generated_maps.py",
          ["--maps", "rooms-64,maze-64", "--n", "4", "--repeats", "1"] if q
-         else ["--fig", str(FIG / "generated_maps.png")]),
+         else ["--no-any-angle", "caves-256,city-512", "--fig", str(FIG / "generated_maps.png")]),
         ("movers_speed", "Moving obstacles: 1000 rollouts, before and after", "movers.py",
          ["--only", "speed"] + (["--speed-rollouts", "50"] if q
                                 else ["--envs", "3", "--before-rollouts", "100"])),
