@@ -538,20 +538,17 @@ def _polished(scene: Scene, cfg: Config, p: Params, still: bool, x0, lo, hi):
     params, active = _objective_params(
         scene, cfg.replace(penalty_samples=cfg.polish_samples), p, still)
     k = cfg.waypoints
-
-    if max(scene.shape) <= DIP_FROM:  # small maps: short segments, the samples suffice
-
-        def cost_fn(x):
-            return gradient_cost(x, scene, params, waypoints=k, active=active)
-
-    else:
+    dip = max(scene.shape) > DIP_FROM  # small maps: short segments, the samples suffice
+    if dip:
         params = params._replace(buffer=p.polish_buffer)
 
-        def cost_fn(x):
+    def cost_fn(x):
+        c = gradient_cost(x, scene, params, waypoints=k, active=active)
+        if dip:
             poly = polygon(x.reshape(x.shape[:-1] + (k, 2)), scene)
-            return (gradient_cost(x, scene, params, waypoints=k, active=active)
-                    + DIP_WEIGHT * closest_approach_penalty(poly, scene, params,
-                                                            cfg.polish_samples))
+            c = c + DIP_WEIGHT * closest_approach_penalty(poly, scene, params,
+                                                          cfg.polish_samples)
+        return c
 
     x, _ = _polish.polish(cost_fn, x0, lo, hi, steps=cfg.polish, learning_rate=p.polish_rate)
     return x
