@@ -172,9 +172,9 @@ def grid_route(grid, start, goal, max_steps: int):
     goal_rc = _cell_of(goal, h, w)
     d = distance_field(grid, goal_rc)
     start_rc = jnp.stack(_cell_of(start, h, w))
-    cells = _walk(d, _move_ok(~jnp.asarray(grid, bool)), start_rc, jnp.stack(goal_rc),
-                  max_steps)
     reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
+    cells, _ = _walk(_descend(d, _move_ok(~jnp.asarray(grid, bool))), reachable, start_rc,
+                     jnp.stack(goal_rc), max_steps)
     centres = jnp.stack([cells[:, 1] + 0.5, h - cells[:, 0] - 0.5], -1).astype(jnp.float32)
     at_goal = (cells[:, 0] == goal_rc[0]) & (cells[:, 1] == goal_rc[1])
     pts = jnp.where(at_goal[:, None], goal[None], centres)
@@ -183,7 +183,8 @@ def grid_route(grid, start, goal, max_steps: int):
 
 
 def _descend(d, ok):
-    """One step of steepest descent on the field ``d``: ``step(rc) -> (next rc, moved)``."""
+    """One step of steepest descent on the field ``d``: ``step(rc) -> (next rc, moved,
+    step length)``."""
     steps = jnp.array([math.hypot(dr, dc) for dr, dc in _MOVES], jnp.float32)
     moves = jnp.array(_MOVES, jnp.int32)
     dp = jnp.pad(d, 1, constant_values=jnp.inf)
@@ -195,42 +196,43 @@ def _descend(d, ok):
         m = jnp.argmin(val)
         at_goal = (r == goal_rc[0]) & (c == goal_rc[1])
         move = jnp.isfinite(val[m]) & ~at_goal
-        return jnp.where(move, rc + moves[m], rc), move
+        return jnp.where(move, rc + moves[m], rc), move, jnp.where(move, steps[m], 0.0)
 
     return step
 
 
-def _walk(d, ok, start_rc, goal_rc, max_steps: int):
-    """``(max_steps + 1, 2)`` int32 cells of the descent from ``start_rc``, padded with the
-    last cell (the goal; the start when the goal is unreachable), in chunks of
-    :data:`_WALK_CHUNK` steps that stop once the walk has stopped."""
-    step = _descend(d, ok)
+def _walk(step, reachable, start_rc, goal_rc, max_steps: int):
+    """``((max_steps + 1, 2) int32 cells, length)`` of the walk by ``step`` from
+    ``start_rc`` (see :func:`_descend`), padded with the last cell (the goal; the start when
+    the goal is unreachable), in chunks of :data:`_WALK_CHUNK` steps that stop once the walk
+    has stopped. ``length`` sums the step lengths in walk order."""
     n = max_steps + 1
     chunk = max(1, min(_WALK_CHUNK, max_steps))
     total = -(-max_steps // chunk) * chunk + 1
-    reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
     fill = jnp.where(reachable, goal_rc, start_rc).astype(jnp.int32)
     cells0 = jnp.broadcast_to(fill, (total, 2)).at[0].set(start_rc.astype(jnp.int32))
 
     def run_chunk(carry):
-        i, rc, cells, _ = carry
+        i, rc, length, cells, _ = carry
 
         def one(c, _):
-            rc, moving = c
-            nxt, move = step(rc, goal_rc)
-            return (nxt, move), nxt
+            rc, length, moving = c
+            nxt, move, inc = step(rc, goal_rc)
+            return (nxt, length + inc, move), nxt
 
-        (rc, moving), out = jax.lax.scan(one, (rc, jnp.asarray(True)), None, length=chunk)
+        (rc, length, moving), out = jax.lax.scan(
+            one, (rc, length, jnp.asarray(True)), None, length=chunk)
         cells = jax.lax.dynamic_update_slice(cells, out, (1 + i * chunk, 0))
-        return i + 1, rc, cells, moving
+        return i + 1, rc, length, cells, moving
 
     def more(carry):
-        i, _, _, moving = carry
+        i, _, _, _, moving = carry
         return moving & (i * chunk < max_steps)
 
-    init = (jnp.asarray(0), start_rc.astype(jnp.int32), cells0, jnp.asarray(max_steps > 0))
-    _, _, cells, _ = jax.lax.while_loop(more, run_chunk, init)
-    return cells[:n]
+    init = (jnp.asarray(0), start_rc.astype(jnp.int32), jnp.float32(0.0), cells0,
+            jnp.asarray(max_steps > 0))
+    _, _, length, cells, _ = jax.lax.while_loop(more, run_chunk, init)
+    return cells[:n], length
 
 
 def _chords_clear(route, is_clear, a, offs, t, chord_ok):
@@ -588,20 +590,17 @@ def weighted_route(grid, start, goal, max_steps: int, move_cost):
     start_rc = jnp.stack(_cell_of(start, h, w))
     reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
 
-    def body(carry, _):
-        rc, length = carry
+    def step(rc, goal_rc):
         r, c = rc[0], rc[1]
         nb = dp[pad + r + moves[:, 0], pad + c + moves[:, 1]]
         val = nb + cost[:, r, c]
         m = jnp.argmin(val)
         at_goal = (r == goal_rc[0]) & (c == goal_rc[1])
         move = jnp.isfinite(val[m]) & ~at_goal
-        nxt = jnp.where(move, rc + moves[m], rc)
-        return (nxt, length + jnp.where(move, steps[m], 0.0)), nxt
+        return jnp.where(move, rc + moves[m], rc), move, jnp.where(move, steps[m], 0.0)
 
-    (_, length), cells = jax.lax.scan(body, (start_rc, jnp.float32(0.0)), None,
-                                      length=max_steps)
-    cells = jnp.concatenate([start_rc[None], cells], 0)
+    # Chunked like grid_route's walk: it stops at the goal, not after max_steps (H * W).
+    cells, length = _walk(step, reachable, start_rc, jnp.stack(goal_rc), max_steps)
     centres = jnp.stack([cells[:, 1] + 0.5, h - cells[:, 0] - 0.5], -1).astype(jnp.float32)
     at_goal = (cells[:, 0] == goal_rc[0]) & (cells[:, 1] == goal_rc[1])
     pts = jnp.where(at_goal[:, None], goal[None], centres)
