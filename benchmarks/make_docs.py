@@ -53,6 +53,8 @@ def sections(quick: bool, peers_python: str | None):
         ("movingai", "MovingAI benchmark maps", "movingai.py",
          ["--n", "10", "--n-arena", "10", "--n-large", "8"] if q
          else ["--n-large", "16", "--skip", "16"]),
+        ("memory", "Resident memory: 64 scenes of 256x256 in one solve_batch", "memory.py",
+         ["--maps", "city-256", "--batch", "8"] if q else []),
         ("generated_maps", "Generated maps nothing was tuned on: rooms, mazes, caves, cities "
          "up to 512x512", "generated_maps.py",
          ["--maps", "rooms-64,maze-64", "--n", "4", "--repeats", "1"] if q
