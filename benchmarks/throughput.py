@@ -15,8 +15,9 @@ It also times the colony loop alone (uniform start, the planner's path objective
 the incremental two-segment update of :func:`jaxabc.cost.path_objective` and with a naive
 objective that re-evaluates the whole path after every move, as a ratio; the stages of the
 fixed part one by one (each jitted and vmapped alone over the batch); the previous default
-numbers (``iterations=200, polish=0``) in the same process; and a batch of ``--large`` scenes
-(streamed in chunks) against batch ``--batch`` per scene.
+numbers (``iterations=200, polish=0``) in the same process; the same solve with
+``threads=1`` (one call, where the default splits the batch over the host threads); and a
+batch of ``--large`` scenes (streamed in chunks) against batch ``--batch`` per scene.
 """
 
 from __future__ import annotations
@@ -123,6 +124,10 @@ def main():
     _, inc_loop, _ = _util.timed(colony_loop(incremental), scenes, keys, repeats=nrep)
     _, naive_loop, _ = _util.timed(colony_loop(naive), scenes, keys, repeats=nrep)
 
+    # The same solve as one call on one core's worth of threads (solve_batch's default splits
+    # the batch over the host threads, batching.map_batch).
+    _, one_thread, _ = _util.timed(lambda sc, k: jaxabc.solve_batch(sc, k, cfg, threads=1),
+                                   scenes, keys, repeats=max(1, args.repeats // 2))
     old_default = None
     if args.previous:
         _, old_default, _ = _util.timed(solve_fn(cfg.replace(iterations=200, polish=0)),
@@ -162,6 +167,10 @@ def main():
          f"{naive_loop * 1e3:.0f}", f"{naive_loop / b * 1e3:.2f}", f"{b / naive_loop:.0f}",
          f"{naive_loop / inc_loop:.2f}x incremental"],
     ]
+    rows.append([f"the same with threads=1 (one call; the default uses "
+                 f"{jaxabc.batching.host_threads()} host threads)",
+                 f"{one_thread * 1e3:.0f}", f"{one_thread / b * 1e3:.2f}",
+                 f"{b / one_thread:.0f}", f"{one_thread / full * 100:.0f} %"])
     if old_default is not None:
         rows.append(["previous default numbers: iterations=200, polish=0 (same process)",
                      f"{old_default * 1e3:.0f}", f"{old_default / b * 1e3:.2f}",

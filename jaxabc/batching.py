@@ -13,15 +13,23 @@ solve) over a batch of any size:
   ``NamedSharding(mesh, P("batch"))`` (chunks are padded to a multiple of the device count)
   and the function runs under ``shard_map``: every device solves its own slice of the chunk,
   with no communication between devices.
+* **Host threads** (``threads``, one device only): up to ``threads`` chunks run at once, each
+  from its own host thread, with chunks of at most ``ceil(B / threads)`` elements. XLA on the
+  CPU runs one call of the planner's programs on about one core and runs calls from
+  different threads side by side, so :func:`jaxabc.solve_batch` uses every core this way
+  (on 2 cores: 1.4x the scenes per second on 256 random 20x20 scenes, 1.5x on 16 scenes of
+  a 256x256 city map, ``benchmarks/throughput.py``). Those chunks are sliced on the device
+  and their results stay there.
 * **Progress** on request, with :func:`jaxabc.progress.bar`.
 
-Element ``b`` of the result does not depend on the chunking or the device count beyond
-floating-point rounding (XLA may vectorise a different batch size differently).
+Element ``b`` of the result does not depend on the chunking, the threads or the device count
+beyond floating-point rounding (XLA may vectorise a different batch size differently).
 """
 
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable
 
 import jax
@@ -119,9 +127,17 @@ def _compiled(fn: Callable, static: tuple, mesh: Mesh | None, num_shared: int = 
                                  out_specs=spec, check_vma=False), compiler_options=opts)
 
 
+def host_threads() -> int:
+    """CPU cores this process may run on (``os.sched_getaffinity`` where there is one)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on every platform
+        return max(1, os.cpu_count() or 1)
+
+
 def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = (),
               chunk: int | None = None, devices=None, progress: bool = False,
-              desc: str = "solve_batch"):
+              desc: str = "solve_batch", threads: int = 1):
     """Runs ``fn(batch, keys, *shared, *static)`` over a batch of any size, chunked and sharded.
 
     Args:
@@ -138,6 +154,11 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
       devices: see :func:`local_mesh`; with more than one, each chunk is split across them.
       progress: show a progress bar over the elements (needs tqdm).
       desc: the bar's label.
+      threads: on one device, run up to this many chunks at once, each from its own host
+        thread, with chunks of at most ``ceil(B / threads)`` elements (so that a batch of
+        one chunk is split too). XLA on the CPU runs one call of the planner's programs on
+        about one core, and calls from different threads side by side, so this uses the
+        other cores. Ignored with more than one device or under ``jit``.
 
     Returns:
       ``fn``'s output tree for the whole batch, leading axis ``B``. Under an outer ``jit``
@@ -164,7 +185,12 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
         raise ValueError(f"keys: expected {total} keys (one per scene), got shape {keys.shape}")
     mesh = local_mesh(devices)
     nd = mesh.devices.size
+    if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+        raise ValueError(f"threads: expected an integer >= 1, got {threads!r}")
     chunk = CHUNK_PER_DEVICE * nd if chunk is None else chunk
+    threads = 1 if nd > 1 else min(threads, total)
+    if threads > 1:  # at least as many chunks as threads
+        chunk = min(chunk, -(-total // threads)) if isinstance(chunk, int) else chunk
     n, size = chunk_layout(total, chunk, nd)
     run = _compiled(fn, tuple(static), mesh if nd > 1 else None, len(shared))
     sharding = NamedSharding(mesh, P(AXIS)) if nd > 1 else None
@@ -176,8 +202,9 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
             bar.update(total)
         return out
 
-    host = jax.tree_util.tree_map(np.asarray, batch)
-    kdata, make_keys = _split_keys(keys)
+    if threads == 1:
+        host = jax.tree_util.tree_map(np.asarray, batch)
+        kdata, make_keys = _split_keys(keys)
 
     def launch(i):
         idx = np.minimum(np.arange(i * size, (i + 1) * size), total - 1)
@@ -189,16 +216,43 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
 
     outs = []
     with _progress.bar(total, enabled=progress, desc=desc, unit="scene") as bar:
-        pending = launch(0)
-        for i in range(n):
-            # Dispatch the next chunk before fetching this one, so the host-side slicing
-            # and transfer overlap the computation.
-            nxt = launch(i + 1) if i + 1 < n else None
-            out, real = pending
-            outs.append(jax.tree_util.tree_map(lambda a, r=real: np.asarray(a)[:r], out))
-            bar.update(real)
-            del out
-            pending = nxt
+        if threads > 1:
+            # Up to ``threads`` chunks at once, each launched and fetched by its own host
+            # thread; results are taken in order.
+            from concurrent.futures import ThreadPoolExecutor
+
+            def fetch(i):
+                # Sliced on the device and left there: with host (NumPy) slices the calls
+                # from different threads did not overlap.
+                idx = jnp.asarray(np.minimum(np.arange(i * size, (i + 1) * size), total - 1))
+                part = jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0), batch)
+                real = min(size, total - i * size)
+                out = jax.block_until_ready(run(part, jnp.take(keys, idx, axis=0), *shared))
+                return jax.tree_util.tree_map(lambda a, r=real: a[:r], out), real
+
+            with ThreadPoolExecutor(threads) as ex:
+                futures = [ex.submit(fetch, i) for i in range(min(threads, n))]
+                for i in range(n):
+                    out, real = futures[i].result()
+                    if i + threads < n:
+                        futures.append(ex.submit(fetch, i + threads))
+                    futures[i] = None
+                    outs.append(out)
+                    bar.update(real)
+        else:
+            pending = launch(0)
+            for i in range(n):
+                # Dispatch the next chunk before fetching this one, so the host-side slicing
+                # and transfer overlap the computation.
+                nxt = launch(i + 1) if i + 1 < n else None
+                out, real = pending
+                outs.append(jax.tree_util.tree_map(lambda a, r=real: np.asarray(a)[:r], out))
+                bar.update(real)
+                del out
+                pending = nxt
+    if threads > 1:
+        return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a, 0), *outs)
     if len(outs) == 1:
         return jax.tree_util.tree_map(jnp.asarray, outs[0])
     return jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a, 0)), *outs)
+

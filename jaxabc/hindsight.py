@@ -94,9 +94,12 @@ def _shift(a, k, axis):
     return jnp.pad(jax.lax.slice_in_dim(a, -k, n, axis=axis), pad)
 
 
-@functools.partial(jax.jit, static_argnames=("fwd", "back", "levels", "step_off", "chunk"))
+@functools.partial(jax.jit, static_argnames=("fwd", "back", "levels", "step_off", "chunk",
+                                             "to_goal"))
 def _reach(gx, gy, nx, ny, room_l, room_r, tracks, radius, live, spare, *, fwd, back, levels,
-           step_off, chunk):
+           step_off, chunk, to_goal=True):
+    """``(first step at the goal or -1, whether some position is still clear at the end)``;
+    with ``to_goal=False`` the search does not stop at the goal (only the second counts)."""
     n_s = gx.shape[0]
     off = step_off * jnp.arange(-levels, levels + 1)  # (L,)
     allowed = ((off[None] <= room_l[:, None] + 1e-6) & (-off[None] <= room_r[:, None] + 1e-6))
@@ -125,7 +128,8 @@ def _reach(gx, gy, nx, ny, room_l, room_r, tracks, radius, live, spare, *, fwd, 
 
     def more(c):
         (reach, first, i), j = c
-        return (j < n_chunks) & (first < 0) & jnp.any(reach)
+        going = (first < 0) if to_goal else True
+        return (j < n_chunks) & going & jnp.any(reach)
 
     def body(c):
         carry, j = c
@@ -137,7 +141,7 @@ def _reach(gx, gy, nx, ny, room_l, room_r, tracks, radius, live, spare, *, fwd, 
         more, body, ((start, jnp.asarray(-1, jnp.int32), jnp.asarray(0, jnp.int32)),
                      jnp.asarray(0, jnp.int32)))
     first = jnp.where(first < steps, first, -1)
-    return first
+    return first, jnp.any(reach)
 
 
 def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
@@ -181,13 +185,15 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
       [-1]
     """
     params = _av.AvoidParams() if params is None else params
-    p = _av.check_simulate_args(scene, path, dt=dt, steps=1, params=params)
-    if np.any(np.asarray(scene.current) != 0):
-        raise ValueError("scene: can_get_through supports scenes without a current only")
-    tracks = jnp.asarray(tracks)
-    m = np.shape(scene.movers.pos)[0]
-    if tracks.ndim != 4 or tracks.shape[2:] != (m, 2):
-        raise ValueError(f"tracks: expected shape (N, steps, {m}, 2), got {tracks.shape}")
+    p, tracks = _check_judge_args(scene, path, tracks, dt, params)
+    if tracks.shape[0] == 0:
+        return jnp.zeros((0,), jnp.int32)
+    f = _search(scene, path, p, params, dt, spare, chunk, to_goal=True)
+    return jax.vmap(lambda t: f(tracks=t)[0])(tracks)
+
+
+def _search(scene, path, p, params, dt, spare, chunk, *, to_goal):
+    """The :func:`_reach` search of ``path`` in ``scene``, with the mover tracks left open."""
     c = _av.corridor(scene, p, params)
     n_s = c.gx.shape[0]
     ds = float(c.total) / (n_s - 1)
@@ -196,10 +202,52 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
     back = int(np.floor(-params.back_factor * v0 * dt / ds + 1e-6))
     step_off = params.aside_speed * dt
     levels = int(np.floor(params.aside_offset / step_off + 1e-6))
+    return functools.partial(_reach, c.gx, c.gy, c.nx, c.ny, c.room_l, c.room_r,
+                             radius=scene.movers.radius, live=scene.movers.mask,
+                             spare=float(spare), fwd=fwd, back=back, levels=levels,
+                             step_off=float(step_off), chunk=int(chunk), to_goal=to_goal)
+
+
+def _check_judge_args(scene, path, tracks, dt, params):
+    p = _av.check_simulate_args(scene, path, dt=dt, steps=1, params=params)
+    if np.any(np.asarray(scene.current) != 0):
+        raise ValueError("scene: the hindsight search supports scenes without a current only")
+    tracks = jnp.asarray(tracks)
+    m = np.shape(scene.movers.pos)[0]
+    if tracks.ndim != 4 or tracks.shape[2:] != (m, 2):
+        raise ValueError(f"tracks: expected shape (N, steps, {m}, 2), got {tracks.shape}")
+    return p, tracks
+
+
+def could_stay_clear(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
+                     params: _av.AvoidParams | None = None, chunk: int = 100):
+    """Whether some vehicle motion along ``path`` keeps clear of every mover for all the steps
+    of ``tracks``, arriving or not: the search of :func:`can_get_through` (same motions, same
+    criterion) without the goal. A rollout that collided where this says no could not have
+    avoided the collision on that path, waiting or not (the vehicle may wait anywhere along the
+    path and to either side inside the corridor, but it may not leave the path's start
+    before it has sailed, so a walker that reaches a dead end where the vehicle is cannot be
+    avoided).
+
+    Args: as :func:`can_get_through`.
+
+    Returns:
+      ``(N,)`` bool.
+
+    Examples:
+      >>> import jax, numpy as np, jaxabc
+      >>> grid = np.ones((3, 9), bool); grid[1] = False  # a one-cell channel
+      >>> mv = jaxabc.Movers.constant_velocity([[5.5, 1.5]], [[0.0, 0.0]], radius=0.4)
+      >>> sc = jaxabc.Scene.from_grid(grid, (0.5, 1.5), (8.5, 1.5), movers=mv, margin=0.3)
+      >>> path = np.array([[0.5, 1.5], [8.5, 1.5]])
+      >>> tr = jaxabc.hindsight.mover_tracks(sc, jax.random.split(jax.random.key(0), 1),
+      ...                                    steps=200)
+      >>> jaxabc.hindsight.could_stay_clear(sc, path, tr).tolist()  # waiting before it is safe
+      [True]
+    """
+    params = _av.AvoidParams() if params is None else params
+    p, tracks = _check_judge_args(scene, path, tracks, dt, params)
     if tracks.shape[0] == 0:
-        return jnp.zeros((0,), jnp.int32)
-    f = functools.partial(_reach, c.gx, c.gy, c.nx, c.ny, c.room_l, c.room_r,
-                          radius=scene.movers.radius, live=scene.movers.mask,
-                          spare=float(spare), fwd=fwd, back=back, levels=levels,
-                          step_off=float(step_off), chunk=int(chunk))
-    return jax.vmap(lambda t: f(tracks=t))(tracks)
+        return jnp.zeros((0,), bool)
+    f = _search(scene, path, p, params, dt, spare, chunk, to_goal=False)
+    return jax.vmap(lambda t: f(tracks=t)[1])(tracks)

@@ -715,7 +715,17 @@ def _route_and_anchors_jit():
                    compiler_options=xlaflags.compiler_options())
 
 
-def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
+def _threads(threads, devices) -> int:
+    """Host threads for a batch: ``threads``, or by default the CPU cores of this process
+    when the batch runs on the CPU (1 elsewhere)."""
+    if threads is None:
+        return batching.host_threads() if jax.default_backend() == "cpu" else 1
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads: expected None or an integer >= 1, got {threads!r}")
+    return threads
+
+
+def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None, threads=None):
     """``(config with integer K, (seed routes, anchor indices) or None)`` for a concrete
     scene or batch.
 
@@ -742,9 +752,12 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None):
         # Chunked like solve_batch itself, so that sizing a long batch stays within memory.
         b = scenes.grid.shape[0]
         keys = jax.random.split(jax.random.key(0), b) if keys is None else keys
+        # On the CPU the searches of a chunk run one scene after another on one core
+        # (_route_batch); the other cores take their own share of the batch at the same time.
+        threads = _threads(threads, devices)
         route, need = batching.map_batch(_route_batch, scenes, keys, shared=(buffer, crab),
                                          static=(config.window, mode), chunk=chunk,
-                                         devices=devices)
+                                         devices=devices, threads=threads)
     else:
         route, need = _route_and_anchors_jit()(scenes, buffer, config.window, mode, crab)
     k = waypoints_for(int(jnp.max(need)))
@@ -940,7 +953,7 @@ def _route_batch(scenes, keys, buffer, crab, window, mode="length"):
 
 def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
                 params: Params | None = None, *, chunk: int | None = None, devices=None,
-                progress: bool = False) -> Result:
+                progress: bool = False, threads: int | None = None) -> Result:
     """Solves a stacked batch of scenes (leading axis ``B``), one key per scene.
 
     Batches of any size run in chunks of one compiled size, each split across the local
@@ -957,6 +970,11 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
       devices: ``None`` (all local devices), a count, or a list of devices; the batch axis
         of each chunk is sharded over them.
       progress: show a progress bar over the scenes (needs tqdm, ``jaxabc[progress]``).
+      threads: on one device, the batch is split into this many equal parts solved at the
+        same time from host threads (:func:`jaxabc.batching.map_batch`); default: the CPU
+        cores of this process on the CPU (XLA runs one call of these programs on about one
+        core), 1 on other backends. The parts are vmapped batches of their own size, so the
+        results can differ from ``threads=1`` in the last float32 digits, as with ``chunk``.
 
     Returns:
       A batched :class:`Result`; element ``b`` is the run of ``solve(scenes[b],
@@ -992,13 +1010,15 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
         keys = jax.random.split(jax.random.key(0), b)
     else:
         keys = _check_key(keys, "keys", batch=b)
-    config, seed = _size(scenes, config, keys, chunk, devices)
+    threads = _threads(threads, devices)
+    config, seed = _size(scenes, config, keys, chunk, devices, threads)
     params = _check_params(params, config)
     static = (config.structure, _still_water(scenes))
     routes, anchors = _seed_args(seed, params, config)
     if routes is None:
         return batching.map_batch(_solve_batch, scenes, keys, shared=(params,), static=static,
-                                  chunk=chunk, devices=devices, progress=progress)
+                                  chunk=chunk, devices=devices, progress=progress,
+                                  threads=threads)
     return batching.map_batch(_solve_batch_routed, (scenes, routes, anchors), keys,
                               shared=(params,), static=static, chunk=chunk, devices=devices,
-                              progress=progress)
+                              progress=progress, threads=threads)
