@@ -105,3 +105,49 @@ def test_bad_arguments(tiny_scene):
     batch = jaxabc.stack_scenes([tiny_scene, tiny_scene])
     with pytest.raises(TypeError, match="config"):
         jaxabc.solve_batch(batch, config={"iterations": 3})
+
+
+def test_threads_give_the_one_call_result(reference, small_cfg):
+    # Two host threads on test_solve's batch: chunks of ceil(3 / 2) = 2 scenes (the second
+    # padded), run side by side; the same scenes, keys and numbers as the one call.
+    scenes, keys, ref = reference
+    _assert_same(_np(jaxabc.solve_batch(scenes, keys, small_cfg, threads=2)), ref, rtol=1e-4)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="threads"):
+            jaxabc.solve_batch(scenes, keys, small_cfg, threads=bad)
+
+
+def test_map_batch_threads_keep_order_and_report_progress(monkeypatch):
+    seen = []
+
+    class Recorder:
+        def __init__(self, total, **kw):
+            seen.append(("total", total))
+
+        def update(self, n=1):
+            seen.append(("update", n))
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            seen.append(("closed", 0))
+
+    monkeypatch.setattr(batching._progress, "bar", lambda total, **kw: Recorder(total, **kw))
+
+    def f(x, k):
+        return {"x": x * 10, "u": jax.vmap(jax.random.uniform)(k)}
+
+    x = jnp.arange(7.0)
+    keys = jax.random.split(jax.random.key(3), 7)
+    whole = batching.map_batch(f, x, keys)
+    seen.clear()
+    for threads, chunk in ((2, None), (3, None), (2, 2), (7, None), (50, None)):
+        part = batching.map_batch(f, x, keys, chunk=chunk, threads=threads, progress=True)
+        np.testing.assert_array_equal(part["x"], np.arange(7.0) * 10)
+        np.testing.assert_array_equal(part["u"], whole["u"])
+    # threads=2: chunks of 4 and 3 (padded to 4), progress in order.
+    assert seen[:4] == [("total", 7), ("update", 4), ("update", 3), ("closed", 0)]
+    with pytest.raises(ValueError, match="threads"):
+        batching.map_batch(f, x, keys, threads=0)
+    assert batching.host_threads() >= 1

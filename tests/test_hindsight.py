@@ -93,3 +93,19 @@ def test_hindsight_rejects_bad_input(blocked):
         hindsight.mover_tracks(scene, np.zeros(2), steps=5)
     with pytest.raises(ValueError, match="result"):
         hindsight.can_get_through(scene, path[::-1], np.zeros((1, 5, 2, 2), np.float32))
+
+
+def test_could_stay_clear_waiting_or_not(blocked):
+    # A walker parked in the channel: waiting before it keeps clear (though the goal is out of
+    # reach), for every key.
+    scene, r = blocked
+    tracks = hindsight.mover_tracks(scene, KEYS, steps=_steps(r))
+    assert np.asarray(hindsight.could_stay_clear(scene, PATH, tracks)).tolist() == [True] * 3
+    # Tracks that put a mover on the path's start and then sweep it along the whole path
+    # (faster than the vehicle can back off): no motion keeps clear.
+    steps = 40
+    xs = np.linspace(1.0, 7.0, steps)
+    sweep = np.stack([xs, np.full(steps, 1.5)], -1)[None, :, None, :].astype(np.float32)
+    assert np.asarray(hindsight.could_stay_clear(scene, PATH, sweep)).tolist() == [False]
+    with pytest.raises(ValueError, match="tracks"):
+        hindsight.could_stay_clear(scene, PATH, sweep[0])
