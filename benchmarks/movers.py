@@ -121,7 +121,8 @@ def speed(args, emit):
         t0 = time.perf_counter()
         jaxabc.simulate_batch(scene, path, keys)
         c_new = time.perf_counter() - t0
-        t_pool, t_new = [], []
+        jaxabc.simulate_batch(scene, path, keys, threads=1)
+        t_pool, t_new, t_one = [], [], []
         for _ in range(2):
             t0 = time.perf_counter()
             r_pool = pool.simulate_batch(scene, path, keys)
@@ -129,7 +130,13 @@ def speed(args, emit):
             t0 = time.perf_counter()
             r_new = jaxabc.simulate_batch(scene, path, keys)
             t_new.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            r_one = jaxabc.simulate_batch(scene, path, keys, threads=1)
+            t_one.append(time.perf_counter() - t0)
         s_pool, s_new = float(np.median(t_pool)), float(np.median(t_new))
+        s_one = float(np.median(t_one))
+        same_one = all(np.array_equal(np.asarray(a), np.asarray(b))
+                       for a, b in zip(r_one, r_new, strict=True))
         same_pool = np.mean((np.asarray(r_pool.reached) == np.asarray(r_new.reached))
                             & (np.asarray(r_pool.collided) == np.asarray(r_new.collided)))
         n_old = len(k_old)
@@ -140,7 +147,8 @@ def speed(args, emit):
         at = np.asarray(r_new.arrival_time)
         at = at[np.isfinite(at)]
         rows.append([f"env. {i}", scene.movers.count, f"{np.median(at):.1f} / {at.max():.1f}",
-                     f"{s_old:.1f} s", f"{s_pool:.2f} s", f"{s_new:.2f} s",
+                     f"{s_old:.1f} s", f"{s_pool:.2f} s", f"{s_one:.2f} s",
+                     f"{s_new:.2f} s ({'same' if same_one else 'not the same'} rollouts)",
                      f"{s_old / s_new:.1f}x", f"{s_pool / s_new:.2f}x",
                      f"{c_old:.0f} s / {c_pool - s_pool:.0f} s / {c_new - s_new:.0f} s",
                      f"{100 * same:.1f} %", f"{100 * same_pool:.2f} %",
@@ -153,7 +161,9 @@ def speed(args, emit):
               "those rollouts." if args.before_rollouts < args.speed_rollouts else "")
     emit(table(["scene", "movers", "arrival median / max", f"before ({args.baseline}), "
                 "vmapped simulate", f"simulate_batch of {args.pool_baseline}",
-                "simulate_batch", "speed-up", f"speed-up on {args.pool_baseline}",
+                "simulate_batch, threads=1",
+                f"simulate_batch ({jaxabc.batching.host_threads()} host threads, the default)",
+                "speed-up", f"speed-up on {args.pool_baseline}",
                 f"compile before / {args.pool_baseline} / after",
                 "same reached & collided", f"same as {args.pool_baseline}",
                 "max |usv| difference", "reached / collided agree with NumPy"], rows))
@@ -168,7 +178,9 @@ def speed(args, emit):
          "XLA on CPU runs vectorised); for those it first predicts the rule's own action "
          "alone and only where that does not keep the buffer every candidate action (the "
          f"simulate_batch of {args.pool_baseline} predicted every candidate for each of them;"
-         " it ran alternately with this one, twice each, medians quoted). Compile 'before': "
+         " it ran alternately with this one and with threads=1, twice each, medians quoted; "
+         "by default simulate_batch splits the keys over the host threads, one pool each). "
+         "Compile 'before': "
          "ahead of time; the others: first call minus a later one. The usv difference is "
          "the largest over the rollouts compared with 'before' "
          "(float32 rounding where the rules are those of 'before'; since then the rules have "
@@ -277,6 +289,7 @@ def suite(args, emit):
     spares = (0.0, params.buffer)
     rows, succ, coll = [], [], []
     agree_r, agree_c, agree_m = [], [], []
+    avoidable = []  # per scene: collided rollouts in which some motion kept clear
     win_succ = {sp: [] for sp in spares}  # per scene: success over its winnable rollouts
     n_unwin = {sp: 0 for sp in spares}
     unwin_coll = {sp: 0 for sp in spares}
@@ -303,6 +316,12 @@ def suite(args, emit):
         ran = np.arange(steps)[None] < n_ran[:, None]
         agree_m.append(bool(np.array_equal(tracks[ran], np.asarray(runs.movers)[ran])))
         bad = np.nonzero(~good)[0]
+        hit = np.nonzero(collided)[0]
+        if hit.size:  # could the rollouts that collided have kept clear, waiting or not?
+            avoidable.append(int(np.sum(np.asarray(hindsight.could_stay_clear(
+                scene, plan.path, tracks[hit], params=params)))))
+        else:
+            avoidable.append(0)
         wins = {}
         for sp in spares:
             win = np.ones(len(good), bool)
@@ -341,10 +360,12 @@ def suite(args, emit):
                      + [f"{unwin_coll[sp]} of {n_unwin[sp]} unwinnable collided"])
     emit(table(head, body))
     emit("")
+    n_coll = int(round(np.sum(coll) * args.rollouts))
     emit(table(["reached agrees with NumPy", "collided agrees with NumPy",
-                "regenerated movers agree"],
+                "regenerated movers agree", "collided rollouts that could have stayed clear"],
                [[f"{100 * np.min(agree_r):.0f} %", f"{100 * np.min(agree_c):.0f} %",
-                 f"{int(np.sum(agree_m))} / {len(agree_m)} scenes"]]))
+                 f"{int(np.sum(agree_m))} / {len(agree_m)} scenes",
+                 f"{int(np.sum(avoidable))} of {n_coll}"]]))
     emit("")
     worst = sorted(rows, key=lambda r: r[4])[:8]
     emit(table(["seed", "movers", "random walkers", "plan feasible", "success", "collided",
@@ -362,7 +383,9 @@ def suite(args, emit):
          "times the nominal speed, sideways at aside_speed inside the corridor; knowing the "
          "movers' future, no acceleration limit) that reaches the goal within the rollout's "
          "steps, at every step at least spare beyond every mover's radius; only the "
-         "rollouts that did not succeed are searched (a success is winnable). 'worst scene' "
+         "rollouts that did not succeed are searched (a success is winnable). Could have stayed "
+         "clear: jaxabc.hindsight.could_stay_clear finds such a motion that keeps the "
+         "separation for the whole rollout, arriving or not (waiting included). 'worst scene' "
          "etc. of a winnable row are over the scenes with a winnable rollout ('-' in the "
          "last column: none of the scene's rollouts was winnable). Scenes: "
          f"jaxabc.scenes.random_movers(jax.random.key(seed), {tuple(args.shape)}); seeds: "

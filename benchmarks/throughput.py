@@ -60,12 +60,15 @@ def main():
     # the colony-only rows below run at the same size.
     cfg = jaxabc.size_config(scenes, cfg)
 
-    def solve_fn(c):
-        return lambda s, k: jaxabc.solve_batch(s, k, c)  # jit-compiled inside
+    def solve_fn(c, threads=None):
+        return lambda s, k: jaxabc.solve_batch(s, k, c, threads=threads)  # jit-compiled inside
 
     comp, full, res = _util.timed(solve_fn(cfg), scenes, keys, repeats=args.repeats)
+    # The breakdown below is of one call (threads=1), as the stages and loops are timed: the
+    # default splits the batch over the host threads (batching.map_batch).
+    _, one, _ = _util.timed(solve_fn(cfg, 1), scenes, keys, repeats=args.repeats)
     # The polish is timed with the fixed stages below; here the fixed part is without it.
-    _, fixed, _ = _util.timed(solve_fn(cfg.replace(iterations=1, polish=0)), scenes, keys,
+    _, fixed, _ = _util.timed(solve_fn(cfg.replace(iterations=1, polish=0), 1), scenes, keys,
                               repeats=args.repeats)
 
     s, d, t = cfg.num_sources, cfg.dim, cfg.iterations
@@ -124,10 +127,6 @@ def main():
     _, inc_loop, _ = _util.timed(colony_loop(incremental), scenes, keys, repeats=nrep)
     _, naive_loop, _ = _util.timed(colony_loop(naive), scenes, keys, repeats=nrep)
 
-    # The same solve as one call on one core's worth of threads (solve_batch's default splits
-    # the batch over the host threads, batching.map_batch).
-    _, one_thread, _ = _util.timed(lambda sc, k: jaxabc.solve_batch(sc, k, cfg, threads=1),
-                                   scenes, keys, repeats=max(1, args.repeats // 2))
     old_default = None
     if args.previous:
         _, old_default, _ = _util.timed(solve_fn(cfg.replace(iterations=200, polish=0)),
@@ -145,51 +144,52 @@ def main():
         large = (lt, st, lres)
 
     pol = dict(stages).get("polish", 0.0)
-    loop = full - fixed - pol
+    loop = one - fixed - pol
     cost_eval = max(loop - book, 0.0)
     feas = float(jnp.mean(res.feasible))
+    nt = jaxabc.batching.host_threads()
     rows = [
-        ["full solve (default config)", f"{full * 1e3:.0f}", f"{full / b * 1e3:.2f}",
-         f"{b / full:.0f}", "100 %"],
+        [f"full solve (default config; {nt} host threads)", f"{full * 1e3:.0f}",
+         f"{full / b * 1e3:.2f}", f"{b / full:.0f}", f"{full / one * 100:.0f} %"],
+        ["full solve, one call (threads=1): the breakdown below", f"{one * 1e3:.0f}",
+         f"{one / b * 1e3:.2f}", f"{b / one:.0f}", "100 %"],
         ["  fixed: grid search, seeding, certification, smoothing", f"{fixed * 1e3:.0f}",
-         f"{fixed / b * 1e3:.2f}", "", f"{fixed / full * 100:.0f} %"],
+         f"{fixed / b * 1e3:.2f}", "", f"{fixed / one * 100:.0f} %"],
         ["  gradient polish (fixed stages table)", f"{pol * 1e3:.0f}", f"{pol / b * 1e3:.2f}", "",
-         f"{pol / full * 100:.0f} %"],
+         f"{pol / one * 100:.0f} %"],
         ["  colony loop: cost evaluation", f"{cost_eval * 1e3:.0f}",
-         f"{cost_eval / b * 1e3:.2f}", "", f"{cost_eval / full * 100:.0f} %"],
+         f"{cost_eval / b * 1e3:.2f}", "", f"{cost_eval / one * 100:.0f} %"],
         ["  colony loop: bookkeeping + random numbers", f"{book * 1e3:.0f}",
-         f"{book / b * 1e3:.2f}", "", f"{book / full * 100:.0f} %"],
+         f"{book / b * 1e3:.2f}", "", f"{book / one * 100:.0f} %"],
         ["    of which random numbers alone", f"{rng * 1e3:.0f}", f"{rng / b * 1e3:.2f}", "",
-         f"{rng / full * 100:.0f} %"],
+         f"{rng / one * 100:.0f} %"],
         ["colony loop alone, incremental path cost", f"{inc_loop * 1e3:.0f}",
-         f"{inc_loop / b * 1e3:.2f}", f"{b / inc_loop:.0f}", f"{inc_loop / full * 100:.0f} %"],
+         f"{inc_loop / b * 1e3:.2f}", f"{b / inc_loop:.0f}", f"{inc_loop / one * 100:.0f} %"],
         ["colony loop alone, naive: full path re-evaluation per move",
          f"{naive_loop * 1e3:.0f}", f"{naive_loop / b * 1e3:.2f}", f"{b / naive_loop:.0f}",
          f"{naive_loop / inc_loop:.2f}x incremental"],
     ]
-    rows.append([f"the same with threads=1 (one call; the default uses "
-                 f"{jaxabc.batching.host_threads()} host threads)",
-                 f"{one_thread * 1e3:.0f}", f"{one_thread / b * 1e3:.2f}",
-                 f"{b / one_thread:.0f}", f"{one_thread / full * 100:.0f} %"])
     if old_default is not None:
-        rows.append(["previous default numbers: iterations=200, polish=0 (same process)",
+        rows.append([f"previous default numbers: iterations=200, polish=0 (same process, "
+                     f"{nt} host threads)",
                      f"{old_default * 1e3:.0f}", f"{old_default / b * 1e3:.2f}",
-                     f"{b / old_default:.0f}", f"{old_default / full * 100:.0f} %"])
+                     f"{b / old_default:.0f}", f"{old_default / one * 100:.0f} %"])
     print(f"machine: {_util.machine()}")
     print(f"batch: {b} random 20x20 scenes, density 10-30 %; config: S={s}, K={cfg.waypoints},"
           f" T={t}, smooth={cfg.smooth}; feasible {feas * 100:.1f} %")
     print(f"compile + first run: {comp:.1f} s; timings are medians of {args.repeats} runs")
-    out = _util.table(["part", "batch ms", "ms / scene", "scenes / s", "share"], rows)
+    out = _util.table(["part", "batch ms", "ms / scene", "scenes / s",
+                       "share of the one call"], rows)
     print(out)
     print()
     print(f"**Fixed stages one by one** (each jitted and vmapped alone over the batch, K = "
-          f"{cfg.waypoints}; shares of the full solve above)")
+          f"{cfg.waypoints}; shares of the one call above)")
     print()
     names = {"polish": f"gradient polish ({cfg.polish} steps, {cfg.polish_samples} samples "
                        f"per segment)"}
     srows = [[names.get(name, name), f"{t * 1e3:.0f}", f"{t / b * 1e3:.2f}",
-              f"{t / full * 100:.0f} %"] for name, t in stages]
-    out2 = _util.table(["stage", "batch ms", "ms / scene", "share of full solve"], srows)
+              f"{t / one * 100:.0f} %"] for name, t in stages]
+    out2 = _util.table(["stage", "batch ms", "ms / scene", "share of the one call"], srows)
     print(out2)
     out += "\n\n" + out2
     if large is not None:

@@ -1281,7 +1281,8 @@ def _pool_finish(scene, path, arrived, last, clear_low, n_run, steps, *, dt, par
 
 def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = None,
                    rules: bool = True, params: AvoidParams | None = None, slots: int = 128,
-                   chunk: int = 100, group: int = 16, progress: bool = False) -> Rollout:
+                   chunk: int = 100, group: int = 16, progress: bool = False,
+                   threads: int | None = None) -> Rollout:
     """Many rollouts of :func:`simulate`, one per key, without waiting for the slowest.
 
     The rollouts run in a pool of ``slots`` jitted in lock-step, ``chunk`` steps at a time;
@@ -1298,6 +1299,11 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
       chunk: steps between refills of the pool.
       group: slots whose prediction is computed together.
       progress: show a progress bar over the rollouts (:func:`jaxabc.progress.bar`).
+      threads: split the keys into this many parts, each run by its own pool from its own
+        host thread at the same time (default: the CPU cores of this process on the CPU, 1
+        elsewhere). XLA runs one pool's steps on about one core; on 2 cores 1000 rollouts of
+        ``scenes.paper_movers(3)`` took 2.8 s instead of 5.0 s (``paper_movers(1)``: 2.6 s
+        instead of 3.9 s), with the same rollouts.
 
     Returns:
       A :class:`Rollout` with a leading axis ``N``: row ``b`` is what
@@ -1320,6 +1326,15 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
     path = _check(scene, result, dt, steps, params)
     steps = default_steps(scene, dt) if steps is None else int(steps)
     keys = jnp.asarray(keys)
+    if threads is None:
+        from jaxabc import batching
+        threads = batching.host_threads() if jax.default_backend() == "cpu" else 1
+    elif isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads: expected None or an integer >= 1, got {threads!r}")
+    if threads > 1 and keys.ndim == 1 and keys.shape[0] >= 2:
+        return _threaded_rollouts(scene, path, keys, threads, progress, dict(
+            dt=dt, steps=steps, rules=rules, params=params, slots=slots, chunk=chunk,
+            group=group))
     if not jnp.issubdtype(keys.dtype, jax.dtypes.prng_key) or keys.ndim != 1:
         raise ValueError(f"keys: expected a 1-d array of PRNG keys (jax.random.split(key, n)),"
                          f" got dtype {keys.dtype} and shape {keys.shape}")
@@ -1408,3 +1423,27 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
                    speed=jnp.asarray(speed), reached=reached,
                    collided=jnp.asarray(min_sep < 0), arrival_time=jnp.asarray(finals["arrived"]),
                    min_separation=jnp.asarray(min_sep), min_clearance=min_clear)
+
+
+def _threaded_rollouts(scene, path, keys, threads, progress, kw):
+    """:func:`simulate_batch` on ``threads`` contiguous parts of ``keys``, one pool per host
+    thread, joined in key order."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from jaxabc import progress as _progress
+
+    n = keys.shape[0]
+    size = -(-n // min(threads, n))
+    # Parts of one size (the last padded with its last key, the extra rollouts dropped), so
+    # that every pool has the same shapes and one compilation serves all.
+    padded = jnp.concatenate([keys, jnp.repeat(keys[-1:], -n % size, 0)])
+    parts = [padded[i:i + size] for i in range(0, n, size)]
+    with _progress.bar(n, enabled=progress, desc="rollouts", unit="rollout") as bar:
+        def run(i):
+            out = simulate_batch(scene, path, parts[i], threads=1, **kw)
+            bar.update(min(size, n - i * size))
+            return out
+
+        with ThreadPoolExecutor(len(parts)) as ex:
+            outs = list(ex.map(run, range(len(parts))))
+    return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a, 0)[:n], *outs)

@@ -109,3 +109,16 @@ def test_could_stay_clear_waiting_or_not(blocked):
     assert np.asarray(hindsight.could_stay_clear(scene, PATH, sweep)).tolist() == [False]
     with pytest.raises(ValueError, match="tracks"):
         hindsight.could_stay_clear(scene, PATH, sweep[0])
+
+
+def test_simulate_batch_threads_give_the_same_rollouts(blocked):
+    # The fixture ran with the default threads (the process's cores); one pool for all keys
+    # gives the same rollouts bit for bit (same shapes: parts of 2 keys in 2 slots).
+    scene, r = blocked
+    one = jaxabc.simulate_batch(scene, PATH, KEYS, slots=2, threads=1)
+    two = jaxabc.simulate_batch(scene, PATH, KEYS, slots=2, threads=2)
+    for a, b, c in zip(r, one, two, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_array_equal(np.asarray(b), np.asarray(c))
+    with pytest.raises(ValueError, match="threads"):
+        jaxabc.simulate_batch(scene, PATH, KEYS, slots=2, threads=0)
