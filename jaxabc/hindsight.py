@@ -183,6 +183,8 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
       ...                                    steps=200)
       >>> jaxabc.hindsight.can_get_through(sc, path, tr).tolist()  # parked in the channel
       [-1]
+      >>> jaxabc.hindsight.could_stay_clear(sc, path, tr).tolist()  # waiting before it is safe
+      [True]
     """
     params = _av.AvoidParams() if params is None else params
     p, tracks = _check_judge_args(scene, path, tracks, dt, params)
@@ -235,15 +237,7 @@ def could_stay_clear(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0
       ``(N,)`` bool.
 
     Examples:
-      >>> import jax, numpy as np, jaxabc
-      >>> grid = np.ones((3, 9), bool); grid[1] = False  # a one-cell channel
-      >>> mv = jaxabc.Movers.constant_velocity([[5.5, 1.5]], [[0.0, 0.0]], radius=0.4)
-      >>> sc = jaxabc.Scene.from_grid(grid, (0.5, 1.5), (8.5, 1.5), movers=mv, margin=0.3)
-      >>> path = np.array([[0.5, 1.5], [8.5, 1.5]])
-      >>> tr = jaxabc.hindsight.mover_tracks(sc, jax.random.split(jax.random.key(0), 1),
-      ...                                    steps=200)
-      >>> jaxabc.hindsight.could_stay_clear(sc, path, tr).tolist()  # waiting before it is safe
-      [True]
+      See :func:`can_get_through`.
     """
     params = _av.AvoidParams() if params is None else params
     p, tracks = _check_judge_args(scene, path, tracks, dt, params)

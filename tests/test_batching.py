@@ -26,17 +26,9 @@ def reference(key, small_cfg):
     return scenes, keys, _np(jaxabc.solve_batch(scenes, keys, small_cfg))
 
 
-def _assert_same(a, b, rtol=1e-5):
-    """Same feasibility and evaluation counts, lengths and paths within ``rtol``."""
-    np.testing.assert_array_equal(a.feasible, b.feasible)
-    np.testing.assert_array_equal(a.evaluations, b.evaluations)
-    np.testing.assert_allclose(a.length, b.length, rtol=rtol)
-    np.testing.assert_allclose(a.path, b.path, rtol=rtol, atol=1e-4)
-    np.testing.assert_allclose(a.history, b.history, rtol=rtol)
-
-
-def test_chunked_solve_equals_one_call_and_reports_progress(reference, small_cfg, monkeypatch):
-    scenes, keys, ref = reference
+@pytest.fixture
+def progress_log(monkeypatch):
+    """What the progress bars of a test were told: ``(event, number)`` pairs."""
     seen = []
 
     class Recorder:
@@ -53,6 +45,22 @@ def test_chunked_solve_equals_one_call_and_reports_progress(reference, small_cfg
             seen.append(("closed", 0))
 
     monkeypatch.setattr(batching._progress, "bar", lambda total, **kw: Recorder(total, **kw))
+    return seen
+
+
+def _assert_same(a, b, rtol=1e-5):
+    """Same feasibility and evaluation counts, lengths and paths within ``rtol``."""
+    np.testing.assert_array_equal(a.feasible, b.feasible)
+    np.testing.assert_array_equal(a.evaluations, b.evaluations)
+    np.testing.assert_allclose(a.length, b.length, rtol=rtol)
+    np.testing.assert_allclose(a.path, b.path, rtol=rtol, atol=1e-4)
+    np.testing.assert_allclose(a.history, b.history, rtol=rtol)
+
+
+def test_chunked_solve_equals_one_call_and_reports_progress(reference, small_cfg,
+                                                               progress_log):
+    scenes, keys, ref = reference
+    seen = progress_log
     # Five scenes (1, 2, 3, 1, 2) in chunks of three: two calls of the reference's compiled
     # size, the last one padded with a copy of the last scene.
     order = np.array([0, 1, 2, 0, 1])
@@ -117,23 +125,8 @@ def test_threads_give_the_one_call_result(reference, small_cfg):
             jaxabc.solve_batch(scenes, keys, small_cfg, threads=bad)
 
 
-def test_map_batch_threads_keep_order_and_report_progress(monkeypatch):
-    seen = []
-
-    class Recorder:
-        def __init__(self, total, **kw):
-            seen.append(("total", total))
-
-        def update(self, n=1):
-            seen.append(("update", n))
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            seen.append(("closed", 0))
-
-    monkeypatch.setattr(batching._progress, "bar", lambda total, **kw: Recorder(total, **kw))
+def test_map_batch_threads_keep_order_and_report_progress(progress_log):
+    seen = progress_log
 
     def f(x, k):
         return {"x": x * 10, "u": jax.vmap(jax.random.uniform)(k)}
