@@ -17,9 +17,9 @@ solve) over a batch of any size:
   from its own host thread, with chunks of at most ``ceil(B / threads)`` elements. XLA on the
   CPU runs one call of the planner's programs on about one core and runs calls from
   different threads side by side, so :func:`jaxabc.solve_batch` uses every core this way
-  (on 2 cores: 1.4x the scenes per second on 256 random 20x20 scenes, 1.5x on 16 scenes of
-  a 256x256 city map, ``benchmarks/throughput.py``). Those chunks are sliced on the device
-  and their results stay there.
+  (on 2 cores: 1.4-1.8x the scenes per second on 256 random 20x20 scenes in three runs,
+  ``benchmarks/throughput.py``; 1.5x on 16 scenes of a 256x256 city map). Those chunks are
+  sliced on the device and their results stay there.
 * **Progress** on request, with :func:`jaxabc.progress.bar`.
 
 Element ``b`` of the result does not depend on the chunking, the threads or the device count
@@ -255,4 +255,3 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
     if len(outs) == 1:
         return jax.tree_util.tree_map(jnp.asarray, outs[0])
     return jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a, 0)), *outs)
-

@@ -190,12 +190,13 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
     p, tracks = _check_judge_args(scene, path, tracks, dt, params)
     if tracks.shape[0] == 0:
         return jnp.zeros((0,), jnp.int32)
-    f = _search(scene, path, p, params, dt, spare, chunk, to_goal=True)
+    f = _search(scene, p, params, dt, spare, chunk, to_goal=True)
     return jax.vmap(lambda t: f(tracks=t)[0])(tracks)
 
 
-def _search(scene, path, p, params, dt, spare, chunk, *, to_goal):
-    """The :func:`_reach` search of ``path`` in ``scene``, with the mover tracks left open."""
+def _search(scene, p, params, dt, spare, chunk, *, to_goal):
+    """The :func:`_reach` search along the checked path ``p`` in ``scene``, with the mover
+    tracks left open."""
     c = _av.corridor(scene, p, params)
     n_s = c.gx.shape[0]
     ds = float(c.total) / (n_s - 1)
@@ -243,5 +244,5 @@ def could_stay_clear(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0
     p, tracks = _check_judge_args(scene, path, tracks, dt, params)
     if tracks.shape[0] == 0:
         return jnp.zeros((0,), bool)
-    f = _search(scene, path, p, params, dt, spare, chunk, to_goal=False)
+    f = _search(scene, p, params, dt, spare, chunk, to_goal=False)
     return jax.vmap(lambda t: f(tracks=t)[1])(tracks)
