@@ -128,7 +128,20 @@ def _compiled(fn: Callable, static: tuple, mesh: Mesh | None, num_shared: int = 
 
 
 def host_threads() -> int:
-    """CPU cores this process may run on (``os.sched_getaffinity`` where there is one)."""
+    """The default ``threads`` of :func:`jaxabc.solve_batch` and
+    :func:`jaxabc.simulate_batch` on the CPU: the environment variable ``JAXABC_THREADS``
+    where it is set (an integer >= 1), else the CPU cores this process may run on
+    (``os.sched_getaffinity`` where there is one). Set ``JAXABC_THREADS=1`` where the
+    processes already share the cores (the test suite's workers do)."""
+    env = os.environ.get("JAXABC_THREADS", "").strip()
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise ValueError(f"JAXABC_THREADS: expected an integer >= 1, got {env!r}")
+        return n
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on every platform

@@ -35,6 +35,9 @@ os.environ.setdefault(
     os.path.join(tempfile.gettempdir(),
                  "jaxabc-tests-" + hashlib.sha1(str(_ROOT).encode()).hexdigest()[:10]))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
+# The workers already share the cores: one host thread per solve_batch / simulate_batch
+# (the tests of threads pass threads= themselves).
+os.environ.setdefault("JAXABC_THREADS", "1")
 if os.environ["JAX_COMPILATION_CACHE_DIR"]:
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     jax.config.update("jax_persistent_cache_min_compile_time_secs",

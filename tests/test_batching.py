@@ -144,3 +144,14 @@ def test_map_batch_threads_keep_order_and_report_progress(progress_log):
     with pytest.raises(ValueError, match="threads"):
         batching.map_batch(f, x, keys, threads=0)
     assert batching.host_threads() >= 1
+
+
+def test_host_threads_from_the_environment(monkeypatch):
+    monkeypatch.setenv("JAXABC_THREADS", "3")
+    assert batching.host_threads() == 3
+    for bad in ("0", "two"):
+        monkeypatch.setenv("JAXABC_THREADS", bad)
+        with pytest.raises(ValueError, match="JAXABC_THREADS"):
+            batching.host_threads()
+    monkeypatch.delenv("JAXABC_THREADS")
+    assert batching.host_threads() >= 1
