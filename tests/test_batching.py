@@ -116,10 +116,13 @@ def test_bad_arguments(tiny_scene):
 
 
 def test_threads_give_the_one_call_result(reference, small_cfg):
-    # Two host threads on test_solve's batch: chunks of ceil(3 / 2) = 2 scenes (the second
-    # padded), run side by side; the same scenes, keys and numbers as the one call.
+    # Two host threads on six scenes (1, 2, 3, 1, 2, 3): chunks of ceil(6 / 2) = 3, the
+    # reference's compiled size, run side by side; the same scenes, keys and numbers.
     scenes, keys, ref = reference
-    _assert_same(_np(jaxabc.solve_batch(scenes, keys, small_cfg, threads=2)), ref, rtol=1e-4)
+    order = np.array([0, 1, 2, 0, 1, 2])
+    six = jax.tree_util.tree_map(lambda a: a[order], scenes)
+    r = _np(jaxabc.solve_batch(six, keys[order], small_cfg, threads=2))
+    _assert_same(r, jax.tree_util.tree_map(lambda a: a[order], ref))
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="threads"):
             jaxabc.solve_batch(scenes, keys, small_cfg, threads=bad)
