@@ -1326,11 +1326,9 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
     path = _check(scene, result, dt, steps, params)
     steps = default_steps(scene, dt) if steps is None else int(steps)
     keys = jnp.asarray(keys)
-    if threads is None:
-        from jaxabc import batching
-        threads = batching.host_threads() if jax.default_backend() == "cpu" else 1
-    elif isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise ValueError(f"threads: expected None or an integer >= 1, got {threads!r}")
+    from jaxabc import batching
+
+    threads = batching.default_threads(threads)
     if threads > 1 and keys.ndim == 1 and keys.shape[0] >= 2:
         return _threaded_rollouts(scene, path, keys, threads, progress, dict(
             dt=dt, steps=steps, rules=rules, params=params, slots=slots, chunk=chunk,

@@ -148,6 +148,23 @@ def host_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def default_threads(threads: int | None = None) -> int:
+    """``threads`` as given (an integer >= 1), or for ``None`` the default of
+    :func:`jaxabc.solve_batch` and :func:`jaxabc.simulate_batch`: :func:`host_threads` on the
+    CPU backend, 1 on others.
+
+    Examples:
+      >>> from jaxabc import batching
+      >>> batching.default_threads(3)
+      3
+    """
+    if threads is None:
+        return host_threads() if jax.default_backend() == "cpu" else 1
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads: expected None or an integer >= 1, got {threads!r}")
+    return threads
+
+
 def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = (),
               chunk: int | None = None, devices=None, progress: bool = False,
               desc: str = "solve_batch", threads: int = 1):

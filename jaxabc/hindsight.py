@@ -186,12 +186,7 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
       >>> jaxabc.hindsight.could_stay_clear(sc, path, tr).tolist()  # waiting before it is safe
       [True]
     """
-    params = _av.AvoidParams() if params is None else params
-    p, tracks = _check_judge_args(scene, path, tracks, dt, params)
-    if tracks.shape[0] == 0:
-        return jnp.zeros((0,), jnp.int32)
-    f = _search(scene, p, params, dt, spare, chunk, to_goal=True)
-    return jax.vmap(lambda t: f(tracks=t)[0])(tracks)
+    return _judge(scene, path, tracks, dt, spare, params, chunk, to_goal=True)
 
 
 def _search(scene, p, params, dt, spare, chunk, *, to_goal):
@@ -228,9 +223,8 @@ def could_stay_clear(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0
     of ``tracks``, arriving or not: the search of :func:`can_get_through` (same motions, same
     criterion) without the goal. A rollout that collided where this says no could not have
     avoided the collision on that path, waiting or not (the vehicle may wait anywhere along the
-    path and to either side inside the corridor, but it may not leave the path's start
-    before it has sailed, so a walker that reaches a dead end where the vehicle is cannot be
-    avoided).
+    path and to either side inside the corridor, but it starts at the path's start, so a
+    walker that reaches it there, or in a dead end it waits in, cannot be avoided).
 
     Args: as :func:`can_get_through`.
 
@@ -240,9 +234,15 @@ def could_stay_clear(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0
     Examples:
       See :func:`can_get_through`.
     """
+    return _judge(scene, path, tracks, dt, spare, params, chunk, to_goal=False)
+
+
+def _judge(scene, path, tracks, dt, spare, params, chunk, *, to_goal):
+    """:func:`can_get_through` (``to_goal``: the first step at the goal) or
+    :func:`could_stay_clear` (whether some position is clear at the end) per track set."""
     params = _av.AvoidParams() if params is None else params
     p, tracks = _check_judge_args(scene, path, tracks, dt, params)
     if tracks.shape[0] == 0:
-        return jnp.zeros((0,), bool)
-    f = _search(scene, p, params, dt, spare, chunk, to_goal=False)
-    return jax.vmap(lambda t: f(tracks=t)[1])(tracks)
+        return jnp.zeros((0,), jnp.int32 if to_goal else bool)
+    f = _search(scene, p, params, dt, spare, chunk, to_goal=to_goal)
+    return jax.vmap(lambda t: f(tracks=t)[0 if to_goal else 1])(tracks)

@@ -715,16 +715,6 @@ def _route_and_anchors_jit():
                    compiler_options=xlaflags.compiler_options())
 
 
-def _threads(threads, devices) -> int:
-    """Host threads for a batch: ``threads``, or by default the CPU cores of this process
-    when the batch runs on the CPU (1 elsewhere)."""
-    if threads is None:
-        return batching.host_threads() if jax.default_backend() == "cpu" else 1
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise ValueError(f"threads: expected None or an integer >= 1, got {threads!r}")
-    return threads
-
-
 def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None, threads=None):
     """``(config with integer K, (seed routes, anchor indices) or None)`` for a concrete
     scene or batch.
@@ -754,7 +744,7 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None, th
         keys = jax.random.split(jax.random.key(0), b) if keys is None else keys
         # On the CPU the searches of a chunk run one scene after another on one core
         # (_route_batch); the other cores take their own share of the batch at the same time.
-        threads = _threads(threads, devices)
+        threads = batching.default_threads(threads)
         route, need = batching.map_batch(_route_batch, scenes, keys, shared=(buffer, crab),
                                          static=(config.window, mode), chunk=chunk,
                                          devices=devices, threads=threads)
@@ -970,11 +960,13 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
       devices: ``None`` (all local devices), a count, or a list of devices; the batch axis
         of each chunk is sharded over them.
       progress: show a progress bar over the scenes (needs tqdm, ``jaxabc[progress]``).
-      threads: on one device, the batch is split into this many equal parts solved at the
-        same time from host threads (:func:`jaxabc.batching.map_batch`); default: the CPU
-        cores of this process on the CPU (XLA runs one call of these programs on about one
-        core), 1 on other backends. The parts are vmapped batches of their own size, so the
-        results can differ from ``threads=1`` in the last float32 digits, as with ``chunk``.
+      threads: on one device, up to this many chunks (of at most ``ceil(B / threads)``
+        scenes) are solved at the same time from host threads
+        (:func:`jaxabc.batching.map_batch`); default :func:`jaxabc.batching.default_threads`:
+        the CPU cores of this process on the CPU (XLA runs one call of these programs on
+        about one core), 1 on other backends. The chunks are vmapped batches of their own
+        size, so the results can differ from ``threads=1`` in the last float32 digits, as
+        with ``chunk``.
 
     Returns:
       A batched :class:`Result`; element ``b`` is the run of ``solve(scenes[b],
@@ -1010,7 +1002,7 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
         keys = jax.random.split(jax.random.key(0), b)
     else:
         keys = _check_key(keys, "keys", batch=b)
-    threads = _threads(threads, devices)
+    threads = batching.default_threads(threads)
     config, seed = _size(scenes, config, keys, chunk, devices, threads)
     params = _check_params(params, config)
     static = (config.structure, _still_water(scenes))
