@@ -21,7 +21,15 @@ from jaxabc.avoidance import AvoidParams, Rollout, simulate, simulate_batch
 from jaxabc.cost import CostParams, path_cost, path_length
 from jaxabc.currents import travel_time
 from jaxabc.movers import Movers
-from jaxabc.planner import Config, Params, Result, size_config, solve, solve_batch
+from jaxabc.planner import (
+    Config,
+    Params,
+    Result,
+    block_trapped,
+    size_config,
+    solve,
+    solve_batch,
+)
 from jaxabc.scene import (
     Scene,
     pad_grid,
@@ -56,6 +64,7 @@ __all__ = [
     "colony",
     "avoidance",
     "batching",
+    "block_trapped",
     "cost",
     "currents",
     "gridsearch",

@@ -191,3 +191,112 @@ def predict(movers: Movers, t, horizon):
     grow = jnp.where(movers.walk, movers.speed * horizon, 0.0)
     radii = jnp.broadcast_to(movers.radius + grow, t.shape + movers.radius.shape)
     return centres, radii
+
+
+TRAP_STEPS = 100  # steps of ``dt`` within which two reversals mark a trapped mover
+
+
+def trapped(movers: Movers, grid, *, dt: float = 0.1, steps: int = TRAP_STEPS):
+    """Constant-velocity movers that shuttle for ever on one short segment.
+
+    A constant-velocity mover keeps its line of travel and reverses where its next position
+    would come within its radius of a blocked cell or the border (:func:`advance`). Once it
+    has reversed twice, it moves back and forth between those two turning points for ever, so
+    a mover that reverses twice within ``steps`` steps of ``dt`` (the motion of
+    :func:`advance` is simulated, from the movers' current state) never leaves the segment
+    between them: in a narrow passage it is as good as a static obstacle. Random walkers are
+    never trapped (they turn at random).
+
+    Args:
+      movers: the movers (``(M,)``-leading arrays).
+      grid: ``(H, W)`` bool, True = blocked.
+      dt: the simulation's time step (the turning points depend on it by up to one step).
+      steps: steps simulated (static).
+
+    Returns:
+      ``(ends, trapped)``: ``(M, 2, 2)`` the two ends of each mover's segment (where it has
+      been within the steps; both at its position for a mover that did not move) and ``(M,)``
+      bool, the live constant-velocity movers that reversed at least twice.
+
+    Examples:
+      >>> import numpy as np
+      >>> g = np.ones((3, 5), bool); g[1, 1:4] = False  # a closed channel, x in [1, 4]
+      >>> mv = Movers.constant_velocity([[2.5, 1.5]], [[0.5, 0.0]], radius=0.4)
+      >>> ends, hit = trapped(mv, g)
+      >>> bool(hit[0]), [round(float(x), 2) for x in ends[0, :, 0]]  # between the walls
+      (True, [1.4, 3.6])
+    """
+    grid = jnp.asarray(grid, bool)
+    h, w = grid.shape[-2:]
+    padded = clearance.pad_blocked(grid)
+    pos0 = jnp.asarray(movers.pos, jnp.float32)
+    vel0 = jnp.asarray(movers.vel, jnp.float32)
+    m = pos0.shape[0]
+    if m == 0:
+        return jnp.zeros((0, 2, 2), jnp.float32), jnp.zeros((0,), bool)
+    cv = jnp.asarray(movers.mask, bool) & ~jnp.asarray(movers.walk, bool)
+    speed = jnp.sqrt(jnp.sum(vel0 * vel0, -1))
+    u = vel0 / jnp.maximum(speed, 1e-9)[:, None]
+    # No random turns: the walkers' motion is not needed (they are never trapped).
+    still = Movers(*(jnp.asarray(a) for a in movers))._replace(
+        walk=jnp.zeros((m,), bool), mask=cv)
+    key = jax.random.key(0)
+
+    def body(c, _):
+        pos, vel, lo, hi, flips = c
+        p2, v2 = advance(pos, vel, still, key, dt, padded, h, w)
+        flips = flips + jnp.any(v2 != vel, -1).astype(jnp.int32)
+        s = jnp.sum((p2 - pos0) * u, -1)
+        return (p2, v2, jnp.minimum(lo, s), jnp.maximum(hi, s), flips), None
+
+    zero = jnp.zeros((m,), jnp.float32)
+    (_, _, lo, hi, flips), _ = jax.lax.scan(
+        body, (pos0, vel0, zero, zero, jnp.zeros((m,), jnp.int32)), None, length=int(steps))
+    ends = jnp.stack([pos0 + lo[:, None] * u, pos0 + hi[:, None] * u], 1)
+    return ends, cv & (speed > 0) & (flips >= 2)
+
+
+def segment_cells(ends, radius, shape):
+    """``(M, H, W)`` bool: the cells that a disc of ``radius`` moving along the segment
+    ``ends[i]`` (``(M, 2, 2)`` world points) overlaps (the distance between the segment and
+    the closed cell square is below the radius).
+
+    Examples:
+      >>> import numpy as np
+      >>> cells = segment_cells(np.array([[[1.5, 0.5], [2.5, 0.5]]]), np.array([0.4]), (2, 4))
+      >>> cells[0].astype(int).tolist()
+      [[0, 0, 0, 0], [0, 1, 1, 0]]
+    """
+    h, w = shape
+    ends = jnp.asarray(ends, jnp.float32)
+    x0 = jnp.arange(w, dtype=jnp.float32)[None, None, :]  # cell squares [x0, x0+1] x [y0, y0+1]
+    y0 = (h - 1 - jnp.arange(h, dtype=jnp.float32))[None, :, None]
+    ax, ay = (ends[:, 0, k, None, None] for k in (0, 1))
+    bx, by = (ends[:, 1, k, None, None] for k in (0, 1))
+
+    def to_box(px, py):
+        dx = jnp.maximum(jnp.maximum(x0 - px, px - (x0 + 1.0)), 0.0)
+        dy = jnp.maximum(jnp.maximum(y0 - py, py - (y0 + 1.0)), 0.0)
+        return jnp.sqrt(dx * dx + dy * dy)
+
+    def to_segment(px, py):
+        ex, ey = bx - ax, by - ay
+        t = jnp.clip(((px - ax) * ex + (py - ay) * ey) / jnp.maximum(ex * ex + ey * ey, 1e-12),
+                     0.0, 1.0)
+        return jnp.hypot(px - (ax + t * ex), py - (ay + t * ey))
+
+    # Two disjoint convex sets are nearest at a vertex of one of them; if they meet (the
+    # segment clipped to the square's slabs is not empty), the distance is 0.
+    d = jnp.minimum(to_box(ax, ay), to_box(bx, by))
+    for cx, cy in ((0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)):
+        d = jnp.minimum(d, to_segment(x0 + cx, y0 + cy))
+    lo, hi = jnp.zeros(d.shape), jnp.ones(d.shape)
+    for a, e, c in ((ax, bx - ax, x0), (ay, by - ay, y0)):
+        moving = jnp.abs(e) > 1e-12
+        safe = jnp.where(moving, e, 1.0)
+        t1, t2 = (c - a) / safe, (c + 1.0 - a) / safe
+        inside = (a >= c) & (a <= c + 1.0)
+        lo = jnp.where(moving, jnp.maximum(lo, jnp.minimum(t1, t2)), jnp.where(inside, lo, 2.0))
+        hi = jnp.where(moving, jnp.minimum(hi, jnp.maximum(t1, t2)), hi)
+    d = jnp.where(lo <= hi, 0.0, d)
+    return d < jnp.asarray(radius, jnp.float32)[:, None, None]

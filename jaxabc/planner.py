@@ -24,7 +24,7 @@ from jaxabc.cost import (
     polygon,
     sdf_lookup,
 )
-from jaxabc.scene import Scene
+from jaxabc.scene import Scene, _signed_distance_lattice
 
 VARIANTS = ("abc", "iabc")
 INITS = ("grid", "uniform", "line")
@@ -208,6 +208,12 @@ class Config:
         penalty at each segment's closest approach to an obstacle, which the samples can
         miss, so it needs less of a buffer than the colony's cost.
 
+      block_trapped: plan around constant-velocity movers trapped on a short segment, as
+        static obstacles (default True; :func:`block_trapped`), where that leaves a route.
+        Applied by :func:`solve`, :func:`solve_batch` and :func:`size_config` to concrete
+        scenes; under your own ``jax.vmap``/``jit`` of :func:`solve` call
+        :func:`block_trapped` on the scenes first.
+
     ``guide``, ``screen_*`` and ``mover_*`` belong to iabc: under ``variant="abc"`` a value
     other than the default is rejected.
     """
@@ -241,6 +247,7 @@ class Config:
     polish_buffer: float = _P.polish_buffer
     seed_window: int | None = None
     seed_tighten: int | None = None
+    block_trapped: bool = True
 
     def __post_init__(self):
         def setf(name, v):  # frozen: normalise numpy scalars to Python numbers (hash, repr)
@@ -256,6 +263,10 @@ class Config:
             if hi is not None and v > hi:
                 raise ValueError(f"Config.{name}: {v} is more than the supported {hi}")
 
+        if not isinstance(self.block_trapped, (bool, np.bool_)):
+            raise TypeError(f"Config.block_trapped: expected True or False, got "
+                            f"{self.block_trapped!r}")
+        setf("block_trapped", bool(self.block_trapped))
         if self.waypoints != "auto" and isinstance(self.waypoints, str):
             raise ValueError(f"Config.waypoints: expected an integer >= 1 or 'auto', got "
                              f"{self.waypoints!r}")
@@ -317,8 +328,9 @@ class Config:
     def structure(self) -> Config:
         """The static part: this config with every number (:data:`NUMBERS`) at its default.
         Configs that differ only in numbers have equal structures (one compilation)."""
+        # block_trapped acts before the compiled solve (block_trapped()), not inside it.
         return dataclasses.replace(self, **{n: getattr(_P, n) for n in NUMBERS if n != "limit"},
-                                   limit=None)
+                                   limit=None, block_trapped=True)
 
     @property
     def params(self) -> Params:
@@ -755,6 +767,88 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None, th
                           seed_tighten=config.tighten_rounds), route
 
 
+def _trapped_scene(scene: Scene, dt):
+    """``(scene with its trapped movers' cells blocked, whether that leaves a route)`` for one
+    scene (jitted below)."""
+    h, w = scene.grid.shape
+    mv = scene.movers
+    ends, trapped = movers.trapped(mv, scene.grid, dt=dt)
+    cells = movers.segment_cells(ends, mv.radius, (h, w)) & trapped[:, None, None]
+    grid = scene.grid | jnp.any(cells, 0)
+    padded = clearance.pad_blocked(grid)
+    ends_ok = clearance.point_clearance(jnp.stack([scene.start, scene.goal]), padded, h,
+                                        w) >= scene.margin
+    d = gridsearch.distance_field(grid, gridsearch._cell_of(scene.goal, h, w))
+    reachable = jnp.isfinite(d[gridsearch._cell_of(scene.start, h, w)])
+    use = jnp.any(trapped) & jnp.all(ends_ok) & reachable
+    new = scene._replace(grid=grid, sdf=_signed_distance_lattice(grid),
+                         movers=mv._replace(mask=mv.mask & ~trapped))
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), new, scene), use
+
+
+@functools.cache
+def _trapped_scene_jit():
+    def batch(scenes, dt):
+        if scenes.grid.ndim == 2:
+            return _trapped_scene(scenes, dt)
+        return jax.lax.map(lambda sc: _trapped_scene(sc, dt), scenes)
+
+    return jax.jit(batch, static_argnums=1)
+
+
+def block_trapped(scenes: Scene, *, dt: float = 0.1) -> Scene:
+    """The scene to plan on among movers trapped in place: their cells blocked.
+
+    A constant-velocity mover that reverses twice shuttles for ever on the segment between
+    the two turning points (:func:`jaxabc.movers.trapped`). Such a mover in a passage holds
+    the passage for good, so waiting for it is in vain. Here the cells its disc sweeps
+    (:func:`jaxabc.movers.segment_cells`) are blocked, and it leaves the scene's movers (its
+    slot masked out), so a plan goes round it. A scene is left as it is when this would
+    block its start or goal (within the margin) or leave no route between them. Only the plan
+    changes: execute it in the scene itself (:func:`jaxabc.simulate`).
+
+    :func:`solve`, :func:`solve_batch` and :func:`size_config` call this for concrete scenes
+    when ``config.block_trapped`` (the default); call it yourself before your own
+    ``jax.vmap``/``jit`` of :func:`solve`.
+
+    Args:
+      scenes: a :class:`Scene` or a stacked batch (concrete arrays).
+      dt: the time step of the simulation the plan is for (the turning points depend on it by
+        up to one step).
+
+    Returns:
+      The scene (or batch) with the cells of trapped movers blocked where that leaves a route,
+      and the scene unchanged elsewhere.
+
+    Examples:
+      >>> import numpy as np, jaxabc
+      >>> g = np.zeros((5, 9), bool); g[2, 2:7] = True; g[1, 4] = True; g[3, 4] = True
+      >>> mv = jaxabc.Movers.constant_velocity([[4.5, 4.5]], [[0.0, 0.3]], radius=0.4)
+      >>> sc = jaxabc.Scene.from_grid(g, (0.5, 2.5), (8.5, 2.5), movers=mv)
+      >>> planned = jaxabc.block_trapped(sc)  # the north passage is held: go south
+      >>> bool(planned.grid[0, 4]), bool(planned.movers.mask[0])
+      (True, False)
+    """
+    _check_scene(scenes)
+    if batching.is_traced(scenes):
+        raise ValueError("scenes: block_trapped needs concrete scenes (it runs before "
+                         "compiling the solve); call it outside jax.vmap/jit")
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt: must be a finite number > 0, got {dt!r}")
+    mv = scenes.movers
+    if not np.any(np.asarray(mv.mask) & ~np.asarray(mv.walk)):
+        return scenes  # no constant-velocity mover: nothing can be trapped
+    return _trapped_scene_jit()(scenes, float(dt))[0]
+
+
+def _plan_scene(scenes: Scene, config: Config) -> Scene:
+    """``scenes`` as :func:`solve` plans on them: :func:`block_trapped` when the config asks
+    for it and the scenes are concrete."""
+    if not config.block_trapped or batching.is_traced(scenes):
+        return scenes
+    return block_trapped(scenes)
+
+
 def size_config(scenes: Scene, config: Config | None = None) -> Config:
     """The config with ``waypoints="auto"`` replaced by the ``K`` that :func:`solve` (one
     scene) or :func:`solve_batch` (a stacked batch: one ``K`` for all) would use.
@@ -782,7 +876,7 @@ def size_config(scenes: Scene, config: Config | None = None) -> Config:
     """
     _check_scene(scenes)
     config = _check_config(config)
-    return _size(scenes, config)[0]
+    return _size(_plan_scene(scenes, config), config)[0]
 
 
 def _seed_args(seed, params, config: Config):
@@ -902,6 +996,7 @@ def solve(scene: Scene, *, key=None, config: Config | None = None,
         raise ValueError(f"scene: expected one scene with a (H, W) grid, got grid shape "
                          f"{scene.grid.shape}; use jax.vmap or solve_batch for batches")
     config = _check_config(config)
+    scene = _plan_scene(scene, config)
     config, seed = _size(scene, config)
     params = _check_params(params, config)
     key = jax.random.key(0) if key is None else _check_key(key)
@@ -1003,6 +1098,7 @@ def solve_batch(scenes: Scene, keys=None, config: Config | None = None,
     else:
         keys = _check_key(keys, "keys", batch=b)
     threads = batching.default_threads(threads)
+    scenes = _plan_scene(scenes, config)
     config, seed = _size(scenes, config, keys, chunk, devices, threads)
     params = _check_params(params, config)
     static = (config.structure, _still_water(scenes))

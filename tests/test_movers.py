@@ -412,3 +412,61 @@ def test_random_movers_places_movers_where_they_matter():
         jaxabc.scenes.random_movers(jax.random.key(0), movers=(4, 2))
     with pytest.raises(ValueError, match="^radius"):
         jaxabc.scenes.random_movers(jax.random.key(0), radius=(0.0, 0.3))
+
+
+# --- trapped movers -----------------------------------------------------------------------
+
+
+def test_trapped_shuttle_ends_at_the_walls():
+    # A closed channel x in [1, 6], y in [1, 2]: a constant-velocity mover turns where its disc
+    # would touch a wall, so it shuttles between x = 1 + r and x = 6 - r (to within one step).
+    g = np.ones((3, 7), bool)
+    g[1, 1:6] = False
+    r, v, dt = 0.4, 0.5, 0.1
+    mv = Movers.constant_velocity([[3.0, 1.5], [2.0, 1.5]], [[v, 0.0], [0.0, 0.0]], radius=r)
+    mv = mv.concat(Movers.random_walk([[4.0, 1.5]], radius=0.3, step=0.5)).pad(4)
+    ends, hit = movers.trapped(mv, g, dt=dt, steps=200)  # 2 turns take ~140 steps
+    assert np.asarray(hit).tolist() == [True, False, False, False]  # not: still, walker, pad
+    assert not bool(movers.trapped(mv, g, dt=dt, steps=100)[1][0])  # one turn so far
+    xs = sorted(np.asarray(ends[0, :, 0]).tolist())
+    assert abs(xs[0] - (1 + r)) <= v * dt + 1e-5 and abs(xs[1] - (6 - r)) <= v * dt + 1e-5
+    np.testing.assert_allclose(np.asarray(ends[0, :, 1]), 1.5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(ends[1]), [[2.0, 1.5], [2.0, 1.5]], atol=1e-6)
+
+
+def test_a_mover_that_turns_once_is_not_trapped():
+    g = np.zeros((4, 30), bool)
+    mv = Movers.constant_velocity([[2.0, 2.0]], [[-0.5, 0.0]], radius=0.4)  # turns at x = 0.4
+    ends, hit = movers.trapped(mv, g, steps=100)  # then 5 cells east: no second turn
+    assert not bool(hit[0])
+    assert float(np.min(ends[0, :, 0])) == pytest.approx(0.4, abs=0.05 + 1e-5)
+
+
+def _segment_box_distance(a, b, x0, y0, n=2001):
+    """Distance from the segment a-b to the square [x0, x0+1] x [y0, y0+1] by dense sampling
+    of the segment (NumPy)."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    p = a + t * (b - a)
+    dx = np.maximum(np.maximum(x0 - p[:, 0], p[:, 0] - x0 - 1), 0)
+    dy = np.maximum(np.maximum(y0 - p[:, 1], p[:, 1] - y0 - 1), 0)
+    return float(np.min(np.hypot(dx, dy)))
+
+
+def test_segment_cells_match_dense_sampling():
+    rng = np.random.default_rng(3)
+    h, w = 6, 7
+    ends = rng.uniform([0, 0], [w, h], size=(5, 2, 2)).astype(np.float32)
+    ends[1, 1] = ends[1, 0]  # a point
+    ends[2, 1, 0] = ends[2, 0, 0]  # vertical
+    radius = rng.uniform(0.2, 0.6, size=5).astype(np.float32)
+    cells = np.asarray(movers.segment_cells(ends, radius, (h, w)))
+    checked = 0
+    for i in range(5):
+        for r in range(h):
+            for c in range(w):
+                d = _segment_box_distance(ends[i, 0].astype(np.float64),
+                                          ends[i, 1].astype(np.float64), c, h - 1 - r)
+                if abs(d - radius[i]) > 2e-3:  # the sampling resolves the rest
+                    assert cells[i, r, c] == (d < radius[i]), (i, r, c, d)
+                    checked += 1
+    assert checked > 150

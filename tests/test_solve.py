@@ -710,3 +710,64 @@ def test_candidates_are_certified_in_order_until_the_first_clear_one(tiny_scene)
     for order in ([0, 3, 2, 1], [3, 1, 2, 0], [0, 3]):
         want = next((j for j in order if clear[j]), -1)
         assert int(first(jnp.asarray(order))) == want
+
+
+# --- planning around trapped movers ---------------------------------------------------------
+
+
+def _held_gap_scene(south_open=True, walker=False):
+    """8x8: a wall down column 4 with a gap at the top (row 0, the short way from the start to
+    the goal) and, if ``south_open``, one at the bottom (row 7). A constant-velocity mover
+    shuttles in the top gap for ever (between the north border and the wall below it)."""
+    g = np.zeros((8, 8), bool)
+    g[1:7, 4] = True
+    g[7, 4] = not south_open
+    if walker:
+        mv = jaxabc.Movers.random_walk([[4.5, 7.5]], radius=0.4, step=0.3)
+    else:
+        mv = jaxabc.Movers.constant_velocity([[4.5, 7.5]], [[0.0, 0.3]], radius=0.4)
+    return jaxabc.Scene.from_grid(g, (0.5, 7.5), (7.5, 7.5), margin=0.1, movers=mv)
+
+
+def _distance_to_mover_gap(path):
+    """Smallest distance from the path (densely resampled) to the segment x = 4.5,
+    y in [7.4, 7.6] that the trapped mover sweeps (NumPy)."""
+    p = np.asarray(path, np.float64)
+    t = np.linspace(0, 1, 50)[:, None, None]
+    q = (p[:-1] + t * (p[1:] - p[:-1])).reshape(-1, 2)
+    y = np.clip(q[:, 1], 7.4, 7.6)
+    return float(np.min(np.hypot(q[:, 0] - 4.5, q[:, 1] - y)))
+
+
+def test_block_trapped_blocks_the_held_gap_only():
+    sc = _held_gap_scene()
+    bt = jaxabc.block_trapped(sc)
+    changed = np.argwhere(np.asarray(bt.grid) != np.asarray(sc.grid)).tolist()
+    assert changed == [[0, 4]]
+    assert not bool(bt.movers.mask[0])
+    # No other way round, or a random walker (not trapped): the scene stays as it is.
+    for other in (_held_gap_scene(south_open=False), _held_gap_scene(walker=True)):
+        same = jaxabc.block_trapped(other)
+        assert np.array_equal(np.asarray(same.grid), np.asarray(other.grid))
+        assert bool(same.movers.mask[0])
+    with pytest.raises(ValueError, match="concrete"):
+        jax.jit(jaxabc.block_trapped)(sc)
+    with pytest.raises(TypeError, match="block_trapped"):
+        jaxabc.Config(block_trapped="yes")
+
+
+def test_solve_goes_round_a_trapped_mover(small_cfg, key):
+    sc = _held_gap_scene()
+    r = jaxabc.solve(sc, key=key, config=small_cfg)
+    assert bool(r.feasible)
+    assert float(np.min(np.asarray(r.path)[:, 1])) < 1.0  # by the south gap
+    assert _distance_to_mover_gap(r.path) > 2.0
+    # What solve planned on: the same as solving the blocked scene without blocking again.
+    off = small_cfg.replace(block_trapped=False)
+    same = jaxabc.solve(jaxabc.block_trapped(sc), key=key, config=off)
+    np.testing.assert_array_equal(np.asarray(r.path), np.asarray(same.path))
+    # Without it, the plan goes through the held gap, into the mover's disc.
+    r0 = jaxabc.solve(sc, key=key, config=off)
+    assert bool(r0.feasible) and _distance_to_mover_gap(r0.path) < 0.4
+    assert jaxabc.size_config(sc, jaxabc.Config()).waypoints >= jaxabc.size_config(
+        sc, jaxabc.Config(block_trapped=False)).waypoints
