@@ -24,7 +24,7 @@ from jaxabc.cost import (
     polygon,
     sdf_lookup,
 )
-from jaxabc.scene import Scene, _signed_distance_lattice
+from jaxabc.scene import Scene
 
 VARIANTS = ("abc", "iabc")
 INITS = ("grid", "uniform", "line")
@@ -778,11 +778,14 @@ def _trapped_scene(scene: Scene, dt):
     padded = clearance.pad_blocked(grid)
     ends_ok = clearance.point_clearance(jnp.stack([scene.start, scene.goal]), padded, h,
                                         w) >= scene.margin
-    d = gridsearch.distance_field(grid, gridsearch._cell_of(scene.goal, h, w))
-    reachable = jnp.isfinite(d[gridsearch._cell_of(scene.start, h, w)])
+    def cell(p):  # (row, col) of a world point
+        return (jnp.clip(h - 1 - jnp.floor(p[1]).astype(jnp.int32), 0, h - 1),
+                jnp.clip(jnp.floor(p[0]).astype(jnp.int32), 0, w - 1))
+
+    d = gridsearch.distance_field(grid, cell(scene.goal))
+    reachable = jnp.isfinite(d[cell(scene.start)])
     use = jnp.any(trapped) & jnp.all(ends_ok) & reachable
-    new = scene._replace(grid=grid, sdf=_signed_distance_lattice(grid),
-                         movers=mv._replace(mask=mv.mask & ~trapped))
+    new = scene.with_grid(grid)._replace(movers=mv._replace(mask=mv.mask & ~trapped))
     return jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), new, scene), use
 
 

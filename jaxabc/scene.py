@@ -119,6 +119,15 @@ class Scene(NamedTuple):
         """Returns a copy with fields replaced (no re-validation; prefer :meth:`from_grid`)."""
         return self._replace(**kwargs)
 
+    def with_grid(self, grid) -> Scene:
+        """A copy with another ``(H, W)`` grid of the same shape and its signed-distance
+        lattice recomputed (jittable; not validated: the start, goal and movers are kept as
+        they are)."""
+        grid = jnp.asarray(grid, bool)
+        if grid.shape != self.grid.shape:
+            raise ValueError(f"grid: expected shape {self.grid.shape}, got {grid.shape}")
+        return self._replace(grid=grid, sdf=_signed_distance_lattice(grid))
+
 
 def _validate_current(current, shape) -> np.ndarray:
     from jaxabc.currents import Field  # local: currents is an optional concept

@@ -316,3 +316,16 @@ def test_complex_grid_and_text_current_are_rejected():
     for bad in ("E", ("E", "N"), object()):
         with pytest.raises(ValueError, match="current: expected"):
             Scene.from_grid(G, OK_START, OK_GOAL, current=bad)
+
+
+def test_with_grid_recomputes_the_signed_distance():
+    g = np.zeros((6, 7), bool)
+    sc = jaxabc.Scene.from_grid(g, (0.5, 0.5), (6.5, 5.5))
+    g2 = g.copy()
+    g2[2:4, 3] = True
+    new = sc.with_grid(g2)
+    ref = jaxabc.Scene.from_grid(g2, (0.5, 0.5), (6.5, 5.5))
+    np.testing.assert_array_equal(np.asarray(new.sdf), np.asarray(ref.sdf))
+    assert not np.array_equal(np.asarray(new.sdf), np.asarray(sc.sdf))
+    with pytest.raises(ValueError, match="grid"):
+        sc.with_grid(np.zeros((5, 7), bool))
