@@ -799,6 +799,19 @@ def _trapped_scene_jit():
     return jax.jit(batch, static_argnums=1)
 
 
+@functools.cache
+def _any_trapped_jit():
+    def one(scene, dt):
+        return jnp.any(movers.trapped(scene.movers, scene.grid, dt=dt)[1])
+
+    def batch(scenes, dt):
+        if scenes.grid.ndim == 2:
+            return one(scenes, dt)
+        return jnp.any(jax.vmap(lambda sc: one(sc, dt))(scenes))
+
+    return jax.jit(batch, static_argnums=1)
+
+
 def block_trapped(scenes: Scene, *, dt: float = 0.1) -> Scene:
     """The scene to plan on among movers trapped in place: their cells blocked.
 
@@ -841,6 +854,8 @@ def block_trapped(scenes: Scene, *, dt: float = 0.1) -> Scene:
     mv = scenes.movers
     if not np.any(np.asarray(mv.mask) & ~np.asarray(mv.walk)):
         return scenes  # no constant-velocity mover: nothing can be trapped
+    if not bool(_any_trapped_jit()(scenes, float(dt))):
+        return scenes  # the common case, without the route search (or its compilation)
     return _trapped_scene_jit()(scenes, float(dt))[0]
 
 
