@@ -49,9 +49,9 @@ import jaxabc
 from jaxabc import avoidance
 
 try:
-    from _util import load_note, machine, table
+    from _util import jit, load_note, machine, table
 except ImportError:  # run as a module
-    from benchmarks._util import load_note, machine, table
+    from benchmarks._util import jit, load_note, machine, table
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -199,7 +199,7 @@ def _solver(scene, config, cost_module=None):
         return jaxabc.solve(sc, key=key, config=config)
 
     def compiled():
-        f = jax.jit(run).lower(scene, jax.random.key(0)).compile()
+        f = jit(run).lower(scene, jax.random.key(0)).compile()
         return lambda key: f(scene, key)
 
     if cost_module is None:
@@ -262,8 +262,10 @@ def plan(args, emit):
                 "iabc length before / after", "feasible before / after",
                 "compile abc / iabc / before", "same plan in jit"], rows))
     emit("")
-    emit(f"abc, iabc: jaxabc.solve with the default Config(variant=...) (200 iterations, 32 "
-         "sources). 'in jit': the same solve inside jax.jit (scene and key traced), compiled "
+    d = jaxabc.Config()
+    emit(f"abc, iabc: jaxabc.solve with the default Config(variant=...) ({d.iterations} "
+         f"iterations, {d.num_sources} sources, polish {d.polish}). 'in jit': the same solve's "
+         "compiled program with the scene and key traced, compiled "
          "ahead of time, with today's cost ('after') and with jaxabc/cost.py of revision "
          f"{args.plan_baseline} ('before'). Key 0 for compilation, then {args.plan_repeats} "
          "runs of each (keys 1..) interleaved in one process on a machine shared with other "

@@ -685,7 +685,8 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
 
 @functools.cache
 def _solve_jit():
-    return jax.jit(_solve, static_argnums=(3, 4), compiler_options=xlaflags.compiler_options())
+    # xlaflags.jit: also under a user's own jax.jit of solve (no nested compiler options)
+    return xlaflags.jit(_solve, static_argnums=(3, 4))
 
 
 def waypoints_for(anchors: int) -> int:

@@ -19,8 +19,9 @@ No option is set when:
 * the installed XLA does not know the option (it is tried once on a tiny program).
 
 Under your own ``jax.jit`` of ``solve`` (for example ``jax.jit(jax.vmap(jaxabc.solve))``) your
-jit's options apply; pass ``compiler_options=jaxabc.xlaflags.compiler_options()`` to it for
-the same effect.
+jit's options apply (a jit inside another cannot have options of its own, so :func:`jit` then
+falls back to a plain one); pass ``compiler_options=jaxabc.xlaflags.compiler_options()`` to it
+for the same effect.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import os
 import jax
 import jax.numpy as jnp
 
-__all__ = ["CPU_DEFAULTS", "compiler_options"]
+__all__ = ["CPU_DEFAULTS", "compiler_options", "jit"]
 
 # option -> value, for the CPU backend.
 CPU_DEFAULTS = {"xla_cpu_use_fusion_emitters": False}
@@ -60,3 +61,32 @@ def compiler_options() -> dict:
     except Exception:  # an XLA that does not know an option: keep its defaults
         return {}
     return dict(opts)
+
+
+def jit(fun, **kwargs):
+    """``jax.jit(fun, compiler_options=compiler_options(), **kwargs)``, which falls back to
+    ``jax.jit(fun, **kwargs)`` where it is called inside another ``jax.jit`` (JAX takes
+    compiler options at the top level only; the outer jit's options then apply).
+
+    Examples:
+      >>> import jax, jax.numpy as jnp
+      >>> f = jit(lambda x: x + 1)
+      >>> float(f(1.0)), float(jax.jit(lambda x: f(x) * 2)(1.0))
+      (2.0, 4.0)
+    """
+    opts = compiler_options()
+    plain = jax.jit(fun, **kwargs)
+    if not opts:
+        return plain
+    with_opts = jax.jit(fun, compiler_options=opts, **kwargs)
+
+    @functools.wraps(fun)
+    def call(*args, **kw):
+        try:
+            return with_opts(*args, **kw)
+        except ValueError as e:
+            if "top-level" not in str(e) or "compiler_options" not in str(e):
+                raise
+            return plain(*args, **kw)
+
+    return call

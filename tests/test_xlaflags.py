@@ -49,3 +49,19 @@ def test_decided_alike_while_tracing(monkeypatch):
 def test_an_option_unknown_to_xla_is_left_out(monkeypatch):
     monkeypatch.setattr(xlaflags, "CPU_DEFAULTS", {"xla_cpu_no_such_option_here": False})
     assert _options(monkeypatch) == {}
+
+
+def test_jit_falls_back_to_a_plain_jit_inside_another(monkeypatch):
+    # The suite's XLA_FLAGS name the option, so compiler_options() is {} here: force it.
+    monkeypatch.setattr(xlaflags, "compiler_options", lambda: dict(xlaflags.CPU_DEFAULTS))
+    f = xlaflags.jit(lambda x, n: jnp.cumsum(x) * n, static_argnums=1)
+    x = jnp.arange(5.0)
+    np.testing.assert_allclose(f(x, 2), np.cumsum(np.arange(5.0)) * 2)
+    # Nested in the caller's jit, JAX refuses compiler options of the inner jit; f then
+    # traces as a plain jit (without the fallback this raises ValueError).
+    np.testing.assert_allclose(jax.jit(lambda a: f(a, 3) + 1)(x), np.cumsum(np.arange(5.0)) * 3 + 1)
+    with_opts = jax.jit(lambda a: a * 2, compiler_options=dict(xlaflags.CPU_DEFAULTS))
+    try:  # the JAX behaviour that makes the fallback necessary (if it ever changes, fine)
+        jax.jit(lambda a: with_opts(a))(x)
+    except ValueError as e:
+        assert "compiler_options" in str(e)
