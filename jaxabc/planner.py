@@ -779,6 +779,7 @@ def _trapped_scene(scene: Scene, dt):
     padded = clearance.pad_blocked(grid)
     ends_ok = clearance.point_clearance(jnp.stack([scene.start, scene.goal]), padded, h,
                                         w) >= scene.margin
+
     def cell(p):  # (row, col) of a world point
         return (jnp.clip(h - 1 - jnp.floor(p[1]).astype(jnp.int32), 0, h - 1),
                 jnp.clip(jnp.floor(p[0]).astype(jnp.int32), 0, w - 1))
@@ -825,8 +826,11 @@ def block_trapped(scenes: Scene, *, dt: float = 0.1) -> Scene:
     changes: execute it in the scene itself (:func:`jaxabc.simulate`).
 
     :func:`solve`, :func:`solve_batch` and :func:`size_config` call this for concrete scenes
-    when ``config.block_trapped`` (the default); call it yourself before your own
-    ``jax.vmap``/``jit`` of :func:`solve`.
+    when ``config.block_trapped`` (the default; with the default ``dt``), and the result
+    describes the scene planned on: ``feasible`` and ``clearance`` also count the blocked
+    cells, ``grid_length`` is the route round them. Call it yourself before your own
+    ``jax.vmap``/``jit`` of :func:`solve`. A batch in which some scene has a trapped mover is
+    searched scene by scene (a route search each, like the seed search).
 
     Args:
       scenes: a :class:`Scene` or a stacked batch (concrete arrays).

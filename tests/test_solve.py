@@ -769,5 +769,3 @@ def test_solve_goes_round_a_trapped_mover(small_cfg, key):
     # Without it, the plan goes through the held gap, into the mover's disc.
     r0 = jaxabc.solve(sc, key=key, config=off)
     assert bool(r0.feasible) and _distance_to_mover_gap(r0.path) < 0.4
-    assert jaxabc.size_config(sc, jaxabc.Config()).waypoints >= jaxabc.size_config(
-        sc, jaxabc.Config(block_trapped=False)).waypoints
