@@ -118,13 +118,12 @@ def _compiled(fn: Callable, static: tuple, mesh: Mesh | None, num_shared: int = 
     def f(batch, keys, *shared):
         return fn(batch, keys, *shared, *static)
 
-    opts = xlaflags.compiler_options()
     if mesh is None:
-        return jax.jit(f, compiler_options=opts)
+        return xlaflags.jit(f)
     spec = P(AXIS)
     # Shared arguments (the planner's numbers) are replicated on every device.
-    return jax.jit(jax.shard_map(f, mesh=mesh, in_specs=(spec, spec) + (P(),) * num_shared,
-                                 out_specs=spec, check_vma=False), compiler_options=opts)
+    return xlaflags.jit(jax.shard_map(f, mesh=mesh, in_specs=(spec, spec) + (P(),) * num_shared,
+                                      out_specs=spec, check_vma=False))
 
 
 def host_threads() -> int:
@@ -236,13 +235,19 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
         host = jax.tree_util.tree_map(np.asarray, batch)
         kdata, make_keys = _split_keys(keys)
 
-    def launch(i):
+    def rows(i):
+        """Chunk ``i``'s element indices (the last chunk padded with the last element) and
+        how many of them are real."""
         idx = np.minimum(np.arange(i * size, (i + 1) * size), total - 1)
+        return idx, min(size, total - i * size)
+
+    def launch(i):
+        idx, real = rows(i)
         part = jax.tree_util.tree_map(lambda a: np.take(a, idx, axis=0), host)
         k = make_keys(np.take(kdata, idx, axis=0))
         if sharding is not None:
             part, k = jax.device_put((part, k), sharding)
-        return run(part, k, *shared), min(size, total - i * size)
+        return run(part, k, *shared), real
 
     outs = []
     with _progress.bar(total, enabled=progress, desc=desc, unit="scene") as bar:
@@ -254,9 +259,9 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
             def fetch(i):
                 # Sliced on the device and left there: with host (NumPy) slices the calls
                 # from different threads did not overlap.
-                idx = jnp.asarray(np.minimum(np.arange(i * size, (i + 1) * size), total - 1))
+                idx, real = rows(i)
+                idx = jnp.asarray(idx)
                 part = jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0), batch)
-                real = min(size, total - i * size)
                 out = jax.block_until_ready(run(part, jnp.take(keys, idx, axis=0), *shared))
                 return jax.tree_util.tree_map(lambda a, r=real: a[:r], out), real
 

@@ -25,7 +25,8 @@ import jax.numpy as jnp
 _MOVES = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
 
 
-def _cell_of(p, height, width):
+def cell_of(p, height, width):
+    """``(row, col)`` of the cell holding the world point ``p`` (clipped to the map)."""
     c = jnp.clip(jnp.floor(p[0]).astype(jnp.int32), 0, width - 1)
     r = jnp.clip(height - 1 - jnp.floor(p[1]).astype(jnp.int32), 0, height - 1)
     return r, c
@@ -169,9 +170,9 @@ def grid_route(grid, start, goal, max_steps: int):
       (6.0, True)
     """
     h, w = grid.shape
-    goal_rc = _cell_of(goal, h, w)
+    goal_rc = cell_of(goal, h, w)
     d = distance_field(grid, goal_rc)
-    start_rc = jnp.stack(_cell_of(start, h, w))
+    start_rc = jnp.stack(cell_of(start, h, w))
     reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
     cells, _ = _walk(_descend(d, _move_ok(~jnp.asarray(grid, bool))), reachable, start_rc,
                      jnp.stack(goal_rc), max_steps)
@@ -576,7 +577,7 @@ def weighted_route(grid, start, goal, max_steps: int, move_cost):
       ([[1.5, 0.5], [0.5, 0.5], [0.5, 1.5], [0.5, 2.5], [1.5, 2.5]], 4.0, [4.0, 3.0, 2.0, 1.0, 0.0])
     """
     h, w = grid.shape
-    goal_rc = _cell_of(goal, h, w)
+    goal_rc = cell_of(goal, h, w)
     free = ~jnp.asarray(grid, bool)
     n = _check_moves(move_cost)
     ok = _move_ok(free) if n == 8 else _move_ok16(free)
@@ -587,7 +588,7 @@ def weighted_route(grid, start, goal, max_steps: int, move_cost):
     moves = jnp.array(table, jnp.int32)
     pad = 1 if n == 8 else 2
     dp = jnp.pad(d, pad, constant_values=jnp.inf)
-    start_rc = jnp.stack(_cell_of(start, h, w))
+    start_rc = jnp.stack(cell_of(start, h, w))
     reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
 
     def step(rc, goal_rc):

@@ -724,8 +724,7 @@ def _route_and_anchors(scene: Scene, buffer, window: int, mode: str = "length",
 
 @functools.cache
 def _route_and_anchors_jit():
-    return jax.jit(_route_and_anchors, static_argnums=(2, 3),
-                   compiler_options=xlaflags.compiler_options())
+    return xlaflags.jit(_route_and_anchors, static_argnums=(2, 3))
 
 
 def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None, threads=None):
@@ -779,13 +778,8 @@ def _trapped_scene(scene: Scene, dt):
     padded = clearance.pad_blocked(grid)
     ends_ok = clearance.point_clearance(jnp.stack([scene.start, scene.goal]), padded, h,
                                         w) >= scene.margin
-
-    def cell(p):  # (row, col) of a world point
-        return (jnp.clip(h - 1 - jnp.floor(p[1]).astype(jnp.int32), 0, h - 1),
-                jnp.clip(jnp.floor(p[0]).astype(jnp.int32), 0, w - 1))
-
-    d = gridsearch.distance_field(grid, cell(scene.goal))
-    reachable = jnp.isfinite(d[cell(scene.start)])
+    d = gridsearch.distance_field(grid, gridsearch.cell_of(scene.goal, h, w))
+    reachable = jnp.isfinite(d[gridsearch.cell_of(scene.start, h, w)])
     use = jnp.any(trapped) & jnp.all(ends_ok) & reachable
     new = scene.with_grid(grid)._replace(movers=mv._replace(mask=mv.mask & ~trapped))
     return jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), new, scene), use
