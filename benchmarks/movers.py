@@ -300,7 +300,10 @@ def suite(args, emit):
     for seed in seeds:
         scene = jaxabc.scenes.random_movers(jax.random.key(seed), args.shape)
         plan = jaxabc.solve(scene, key=jax.random.key(0))
-        blocked = scene.movers.count - jaxabc.block_trapped(scene).movers.count
+        untrapped = jaxabc.block_trapped(scene)
+        blocked = scene.movers.count - untrapped.movers.count
+        corridor = int(np.sum(np.asarray(jaxabc.block_corridors(untrapped).grid)
+                              != np.asarray(untrapped.grid)))
         runs = jaxabc.simulate_batch(scene, plan.path, keys)
         ok_r, ok_c = independent_check(scene, runs, 0.1)
         agree_r.append(ok_r)
@@ -340,7 +343,7 @@ def suite(args, emit):
         t_judge += time.perf_counter() - t0
         rows.append((seed, scene.movers.count, int(np.sum(np.asarray(scene.movers.walk)
                                                           & np.asarray(scene.movers.mask))),
-                     blocked, bool(plan.feasible), s, float(np.mean(collided)),
+                     blocked, corridor, bool(plan.feasible), s, float(np.mean(collided)),
                      float(np.mean(~reached & ~collided)),
                      *[float(np.mean(wins[sp])) for sp in spares],
                      *[float(np.mean(good[wins[sp]])) if wins[sp].any() else float("nan")
@@ -370,17 +373,22 @@ def suite(args, emit):
                  f"{int(np.sum(agree_m))} / {len(agree_m)} scenes",
                  f"{int(np.sum(avoidable))} of {n_coll}"]]))
     emit("")
-    worst = sorted(rows, key=lambda r: r[5])[:8]
-    emit(table(["seed", "movers", "random walkers", "trapped, planned round", "plan feasible",
-                "success", "collided", "not reached, no collision", "winnable (spare 0 / 0.1)",
+    worst = sorted(rows, key=lambda r: r[6])[:8]
+    emit(table(["seed", "movers", "random walkers", "trapped, planned round",
+                "walker corridor cells blocked", "plan feasible", "success", "collided",
+                "not reached, no collision", "winnable (spare 0 / 0.1)",
                 "success on winnable (spare 0 / 0.1)"],
-               [[r[0], r[1], r[2], r[3], r[4], f"{100 * r[5]:.1f} %", f"{100 * r[6]:.1f} %",
-                 f"{100 * r[7]:.1f} %", f"{100 * r[8]:.1f} % / {100 * r[9]:.1f} %",
-                 f"{_pct(r[10])} / {_pct(r[11])}"] for r in worst]))
+               [[r[0], r[1], r[2], r[3], r[4], r[5], f"{100 * r[6]:.1f} %",
+                 f"{100 * r[7]:.1f} %", f"{100 * r[8]:.1f} %",
+                 f"{100 * r[9]:.1f} % / {100 * r[10]:.1f} %",
+                 f"{_pct(r[11])} / {_pct(r[12])}"] for r in worst]))
     n_bt = sum(r[3] > 0 for r in rows)
+    n_bc = sum(r[4] > 0 for r in rows)
     emit("")
     emit(f"The plan went round trapped constant-velocity movers (jaxabc.block_trapped, on by "
-         f"default: Config.block_trapped) in {n_bt} of {len(rows)} scenes.")
+         f"default: Config.block_trapped) in {n_bt} of {len(rows)} scenes, and round one-cell "
+         f"corridors held by random walkers (jaxabc.block_corridors, on by default: "
+         f"Config.block_corridors) in {n_bc} of {len(rows)} scenes.")
     emit("")
     which = ("HELD_OUT_SEEDS, never used for tuning" if args.suite == "held-out"
              else "TUNING_SEEDS, used for tuning the avoidance")

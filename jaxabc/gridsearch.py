@@ -136,6 +136,49 @@ def _relax(d0, sweep, down, up, east, west):
     return d
 
 
+def narrow_cells(grid):
+    """``(H, W)`` bool: the free cells of one-cell corridors, whose two neighbours across
+    (north and south, or west and east) are both blocked or off the map.
+
+    A disc centred in such a cell leaves ``0.5`` cells of water on either side, so a vehicle
+    that keeps a margin from the walls cannot pass a mover there whose radius (plus a safety
+    buffer) is more than ``0.5 - margin``.
+
+    Examples:
+      >>> import numpy as np
+      >>> g = np.zeros((3, 5), bool); g[0, 1:4] = True; g[2, 1:4] = True
+      >>> narrow_cells(g).astype(int)[1].tolist()  # the corridor between the two walls
+      [0, 1, 1, 1, 0]
+    """
+    grid = jnp.asarray(grid, bool)
+    b = jnp.pad(grid, 1, constant_values=True)
+    n, s, w, e = b[:-2, 1:-1], b[2:, 1:-1], b[1:-1, :-2], b[1:-1, 2:]
+    return ~grid & ((n & s) | (w & e))
+
+
+def flood_fill(seed, allowed):
+    """The cells of ``allowed`` 4-connected to a cell of ``seed`` (both ``(H, W)`` bool),
+    with the seed cells themselves (a ``while_loop`` of one-cell dilations; jittable).
+
+    Examples:
+      >>> import numpy as np
+      >>> allowed = np.array([[1, 1, 0, 1], [0, 1, 0, 1]], bool)
+      >>> seed = np.zeros((2, 4), bool); seed[0, 0] = True
+      >>> flood_fill(seed, allowed).astype(int).tolist()
+      [[1, 1, 0, 0], [0, 1, 0, 0]]
+    """
+    seed = jnp.asarray(seed, bool)
+    allowed = jnp.asarray(allowed, bool) | seed
+
+    def body(c):
+        m, _ = c
+        p = jnp.pad(m, 1)
+        grown = (m | p[:-2, 1:-1] | p[2:, 1:-1] | p[1:-1, :-2] | p[1:-1, 2:]) & allowed
+        return grown, jnp.any(grown != m)
+
+    return jax.lax.while_loop(lambda c: c[1], body, (seed, jnp.asarray(True)))[0]
+
+
 # Route steps walked per chunk: the walk stops at the goal, a chunk at a time, so a batch costs
 # about its longest route in steps, not H*W (a batched while_loop copies its carry each round,
 # so the route buffer is written once per chunk, not once per step).

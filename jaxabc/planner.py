@@ -213,6 +213,9 @@ class Config:
         Applied by :func:`solve`, :func:`solve_batch` and :func:`size_config` to concrete
         scenes; under your own ``jax.vmap``/``jit`` of :func:`solve` call
         :func:`block_trapped` on the scenes first.
+      block_corridors: plan around one-cell corridors that random walkers too wide to pass
+        stand in, as static obstacles (default True; :func:`block_corridors`), where that
+        leaves a route. Applied like ``block_trapped``, after it.
 
     ``guide``, ``screen_*`` and ``mover_*`` belong to iabc: under ``variant="abc"`` a value
     other than the default is rejected.
@@ -248,6 +251,7 @@ class Config:
     seed_window: int | None = None
     seed_tighten: int | None = None
     block_trapped: bool = True
+    block_corridors: bool = True
 
     def __post_init__(self):
         def setf(name, v):  # frozen: normalise numpy scalars to Python numbers (hash, repr)
@@ -263,10 +267,11 @@ class Config:
             if hi is not None and v > hi:
                 raise ValueError(f"Config.{name}: {v} is more than the supported {hi}")
 
-        if not isinstance(self.block_trapped, (bool, np.bool_)):
-            raise TypeError(f"Config.block_trapped: expected True or False, got "
-                            f"{self.block_trapped!r}")
-        setf("block_trapped", bool(self.block_trapped))
+        for name in ("block_trapped", "block_corridors"):
+            v = getattr(self, name)
+            if not isinstance(v, (bool, np.bool_)):
+                raise TypeError(f"Config.{name}: expected True or False, got {v!r}")
+            setf(name, bool(v))
         if self.waypoints != "auto" and isinstance(self.waypoints, str):
             raise ValueError(f"Config.waypoints: expected an integer >= 1 or 'auto', got "
                              f"{self.waypoints!r}")
@@ -328,9 +333,9 @@ class Config:
     def structure(self) -> Config:
         """The static part: this config with every number (:data:`NUMBERS`) at its default.
         Configs that differ only in numbers have equal structures (one compilation)."""
-        # block_trapped acts before the compiled solve (block_trapped()), not inside it.
+        # block_trapped and block_corridors act before the compiled solve, not inside it.
         return dataclasses.replace(self, **{n: getattr(_P, n) for n in NUMBERS if n != "limit"},
-                                   limit=None, block_trapped=True)
+                                   limit=None, block_trapped=True, block_corridors=True)
 
     @property
     def params(self) -> Params:
@@ -858,12 +863,140 @@ def block_trapped(scenes: Scene, *, dt: float = 0.1) -> Scene:
     return _trapped_scene_jit()(scenes, float(dt))[0]
 
 
+# The avoidance rules' default safety buffer (jaxabc.AvoidParams.buffer): a walker whose
+# radius plus this is more than the water beside it in a one-cell corridor cannot be passed.
+HOLD_BUFFER = 0.1
+
+
+def _holds_corridor(scene: Scene, buffer):
+    """``(M,)`` bool: which random walkers stand in or beside a one-cell corridor that the
+    vehicle cannot pass them in (:func:`block_corridors`), and ``(H, W)`` narrow cells."""
+    h, w = scene.grid.shape
+    mv = scene.movers
+    narrow = gridsearch.narrow_cells(scene.grid)
+    near = jnp.pad(narrow, 1)
+    r, c = jax.vmap(lambda p: gridsearch.cell_of(p, h, w))(mv.pos)
+    touch = (narrow[r, c] | near[r, c + 1] | near[r + 2, c + 1] | near[r + 1, c]
+             | near[r + 1, c + 2])
+    wide = mv.radius + buffer > 0.5 - scene.margin
+    return mv.mask & mv.walk & wide & touch, narrow
+
+
+def _corridor_scene(scene: Scene, buffer):
+    """``(scene with its walkers' corridors blocked, how many walkers' corridors)`` for one
+    scene (jitted below)."""
+    h, w = scene.grid.shape
+    mv = scene.movers
+    holds, narrow = _holds_corridor(scene, buffer)
+    goal_rc = gridsearch.cell_of(scene.goal, h, w)
+    start_rc = gridsearch.cell_of(scene.start, h, w)
+    ends = jnp.stack([scene.start, scene.goal])
+
+    def route_left(grid):
+        padded = clearance.pad_blocked(grid)
+        ends_ok = clearance.point_clearance(ends, padded, h, w) >= scene.margin
+        d = gridsearch.distance_field(grid, goal_rc)
+        return jnp.all(ends_ok) & jnp.isfinite(d[start_rc])
+
+    def add(j, carry):
+        grid, n = carry
+        seed = jnp.zeros((h, w), bool).at[gridsearch.cell_of(mv.pos[j], h, w)].set(True)
+        region = gridsearch.flood_fill(seed, narrow) & ~scene.grid
+        more = grid | region
+        ok = jax.lax.cond(holds[j], route_left, lambda g: jnp.asarray(False), more)
+        return jnp.where(ok, more, grid), n + ok.astype(jnp.int32)
+
+    grid, n = jax.lax.fori_loop(0, mv.pos.shape[0], add, (scene.grid, jnp.int32(0)))
+    new = scene.with_grid(grid)
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(n > 0, a, b), new, scene), n
+
+
+@functools.cache
+def _corridor_scene_jit():
+    def batch(scenes, buffer):
+        if scenes.grid.ndim == 2:
+            return _corridor_scene(scenes, buffer)
+        return jax.lax.map(lambda sc: _corridor_scene(sc, buffer), scenes)
+
+    return jax.jit(batch)
+
+
+@functools.cache
+def _any_holds_jit():
+    def batch(scenes, buffer):
+        if scenes.grid.ndim == 2:
+            return jnp.any(_holds_corridor(scenes, buffer)[0])
+        return jnp.any(jax.vmap(lambda sc: _holds_corridor(sc, buffer)[0])(scenes))
+
+    return jax.jit(batch)
+
+
+def block_corridors(scenes: Scene, *, buffer: float = HOLD_BUFFER) -> Scene:
+    """The scene to plan on among random walkers in one-cell corridors: those corridors
+    blocked.
+
+    In a corridor one cell wide (:func:`jaxabc.gridsearch.narrow_cells`) a random walker
+    whose radius plus ``buffer`` is more than ``0.5 - scene.margin`` cannot be passed, and
+    it may stay there a long time: a walk that turns at random often runs into the walls and
+    goes nowhere. A route through such a corridor makes the vehicle wait, maybe until its
+    time runs out. Here the corridor cells 4-connected to the walker's cell (the corridor it
+    is in, or at the mouth of, with its own cell) are blocked, one walker after another, each
+    only where the start and goal keep the margin and the goal stays reachable; so a plan
+    takes another way where there is one. The walker stays in the scene's movers (it may
+    come out into open water). Only the plan changes: execute it in the scene itself
+    (:func:`jaxabc.simulate`).
+
+    :func:`solve`, :func:`solve_batch` and :func:`size_config` call this for concrete scenes
+    when ``config.block_corridors`` (the default; after :func:`block_trapped`), and the
+    result describes the scene planned on: ``feasible`` and ``clearance`` also count the
+    blocked cells, ``grid_length`` is the route round them. Call it yourself before your own
+    ``jax.vmap``/``jit`` of :func:`solve`. A batch in which some scene has such a walker is
+    searched scene by scene (up to one route search per walker).
+
+    Args:
+      scenes: a :class:`Scene` or a stacked batch (concrete arrays).
+      buffer: the separation beyond a walker's radius that the vehicle keeps (the avoidance
+        rules' ``AvoidParams.buffer``, default 0.1), cells.
+
+    Returns:
+      The scene (or batch) with those corridors blocked where that leaves a route, and the
+      scene unchanged elsewhere.
+
+    Examples:
+      >>> import numpy as np, jaxabc
+      >>> g = np.zeros((5, 9), bool); g[1:4, 2:7] = True; g[2, 2:7] = False  # a corridor
+      >>> mv = jaxabc.Movers.random_walk([[4.5, 2.5]], radius=0.4)
+      >>> sc = jaxabc.Scene.from_grid(g, (0.5, 2.5), (8.5, 2.5), movers=mv)
+      >>> planned = jaxabc.block_corridors(sc)  # go round, north or south
+      >>> bool(planned.grid[2, 4]), bool(planned.movers.mask[0])
+      (True, True)
+    """
+    _check_scene(scenes)
+    if batching.is_traced(scenes):
+        raise ValueError("scenes: block_corridors needs concrete scenes (it runs before "
+                         "compiling the solve); call it outside jax.vmap/jit")
+    if (isinstance(buffer, (bool, np.bool_)) or not isinstance(buffer, (int, float, np.number))
+            or not (math.isfinite(buffer) and buffer >= 0)):
+        raise ValueError(f"buffer: must be a finite number >= 0, got {buffer!r}")
+    mv = scenes.movers
+    if not np.any(np.asarray(mv.mask) & np.asarray(mv.walk)):
+        return scenes  # no random walker
+    buf = jnp.float32(buffer)
+    if not bool(_any_holds_jit()(scenes, buf)):
+        return scenes  # the common case, without the route searches (or their compilation)
+    return _corridor_scene_jit()(scenes, buf)[0]
+
+
 def _plan_scene(scenes: Scene, config: Config) -> Scene:
-    """``scenes`` as :func:`solve` plans on them: :func:`block_trapped` when the config asks
-    for it and the scenes are concrete."""
-    if not config.block_trapped or batching.is_traced(scenes):
+    """``scenes`` as :func:`solve` plans on them: :func:`block_trapped` and
+    :func:`block_corridors` when the config asks for them and the scenes are concrete."""
+    if batching.is_traced(scenes):
         return scenes
-    return block_trapped(scenes)
+    if config.block_trapped:
+        scenes = block_trapped(scenes)
+    if config.block_corridors:
+        scenes = block_corridors(scenes)
+    return scenes
 
 
 def size_config(scenes: Scene, config: Config | None = None) -> Config:

@@ -769,3 +769,111 @@ def test_solve_goes_round_a_trapped_mover(small_cfg, key):
     # Without it, the plan goes through the held gap, into the mover's disc.
     r0 = jaxabc.solve(sc, key=key, config=off)
     assert bool(r0.feasible) and _distance_to_mover_gap(r0.path) < 0.4
+
+
+# --- planning around random walkers in one-cell corridors -----------------------------------
+
+
+def _narrow_numpy(grid):
+    """One-cell corridor cells by explicit loops (blocked or off the map across)."""
+    h, w = grid.shape
+
+    def blocked(r, c):
+        return not (0 <= r < h and 0 <= c < w) or bool(grid[r, c])
+
+    out = np.zeros((h, w), bool)
+    for r in range(h):
+        for c in range(w):
+            if not grid[r, c]:
+                out[r, c] = ((blocked(r - 1, c) and blocked(r + 1, c))
+                             or (blocked(r, c - 1) and blocked(r, c + 1)))
+    return out
+
+
+def _bfs_numpy(seed_rc, allowed):
+    """4-connected breadth-first search from ``seed_rc`` through ``allowed`` (and the seed)."""
+    h, w = allowed.shape
+    seen = np.zeros((h, w), bool)
+    seen[seed_rc] = True
+    todo = [seed_rc]
+    while todo:
+        r, c = todo.pop()
+        for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            q = (r + dr, c + dc)
+            if 0 <= q[0] < h and 0 <= q[1] < w and allowed[q] and not seen[q]:
+                seen[q] = True
+                todo.append(q)
+    return seen
+
+
+def test_narrow_cells_and_flood_fill_against_numpy():
+    rng = np.random.default_rng(3)
+    narrow = jax.jit(jaxabc.gridsearch.narrow_cells)
+    flood = jax.jit(jaxabc.gridsearch.flood_fill)
+    for density in (0.2, 0.35, 0.5):
+        g = rng.random((9, 11)) < density
+        want = _narrow_numpy(g)
+        np.testing.assert_array_equal(np.asarray(narrow(g)), want)
+        for rc in [tuple(int(v) for v in x) for x in rng.integers(0, (9, 11), (3, 2))]:
+            seed = np.zeros(g.shape, bool)
+            seed[rc] = True
+            np.testing.assert_array_equal(np.asarray(flood(seed, want)),
+                                          _bfs_numpy(rc, want))
+
+
+def _corridor_scene(south_open=True, radius=0.4):
+    """8x8: a random walker in a corridor along the north border (row 0, columns 2-5, walled
+    in by the block of rows 1-2 beneath it): the short way from the start to the goal. If
+    ``south_open``, the long way round is open (column 0 and row 7)."""
+    g = np.zeros((8, 8), bool)
+    g[1:3, 2:6] = True
+    g[1:8, 6] = True  # everything else goes through the corridor ...
+    g[7, 6] = not south_open  # ... or round the south end of this wall
+    mv = jaxabc.Movers.random_walk([[3.5, 7.5]], radius=radius, step=0.3)
+    return jaxabc.Scene.from_grid(g, (0.5, 7.5), (7.5, 7.5), margin=0.1, movers=mv)
+
+
+def test_block_corridors_blocks_the_walkers_corridor():
+    sc = _corridor_scene()
+    g = np.asarray(sc.grid)
+    want = _bfs_numpy((0, 3), _narrow_numpy(g)) & ~g  # the corridor, found independently
+    assert np.argwhere(want).tolist() == [[0, c] for c in range(2, 7)]
+    bc = jaxabc.block_corridors(sc)
+    np.testing.assert_array_equal(np.asarray(bc.grid), g | want)
+    assert bool(bc.movers.mask[0])  # the walker stays (it may come out)
+    # The signed distance is the blocked grid's.
+    np.testing.assert_array_equal(np.asarray(bc.sdf), np.asarray(sc.with_grid(g | want).sdf))
+    # No other way, a walker the vehicle can pass, or a batch: as the rules say.
+    for other in (_corridor_scene(south_open=False), _corridor_scene(radius=0.25)):
+        same = jaxabc.block_corridors(other)
+        assert np.array_equal(np.asarray(same.grid), np.asarray(other.grid))
+    batch = jaxabc.stack_scenes([sc, _corridor_scene(south_open=False)])
+    both = jaxabc.block_corridors(batch)
+    np.testing.assert_array_equal(np.asarray(both.grid[0]), g | want)
+    np.testing.assert_array_equal(np.asarray(both.grid[1]), np.asarray(batch.grid[1]))
+    with pytest.raises(ValueError, match="concrete"):
+        jax.jit(jaxabc.block_corridors)(sc)
+    with pytest.raises(ValueError, match="buffer"):
+        jaxabc.block_corridors(sc, buffer=-0.1)
+    with pytest.raises(TypeError, match="block_corridors"):
+        jaxabc.Config(block_corridors=1)
+
+
+def _distance_to_corridor_line(path):
+    """Smallest distance from the path (densely resampled) to the segment y = 7.5,
+    x in [2.5, 5.5] that the walker of :func:`_corridor_scene` walks along (NumPy)."""
+    p = np.asarray(path, np.float64)
+    t = np.linspace(0, 1, 50)[:, None, None]
+    q = (p[:-1] + t * (p[1:] - p[:-1])).reshape(-1, 2)
+    x = np.clip(q[:, 0], 2.5, 5.5)
+    return float(np.min(np.hypot(q[:, 0] - x, q[:, 1] - 7.5)))
+
+
+def test_solve_goes_round_a_walkers_corridor(small_cfg, key):
+    sc = _corridor_scene()
+    r = jaxabc.solve(sc, key=key, config=small_cfg)
+    assert bool(r.feasible)
+    assert float(np.min(np.asarray(r.path)[:, 1])) < 1.0  # round the south end of the wall
+    assert _distance_to_corridor_line(r.path) > 1.5
+    r0 = jaxabc.solve(sc, key=key, config=small_cfg.replace(block_corridors=False))
+    assert bool(r0.feasible) and _distance_to_corridor_line(r0.path) < 0.3
