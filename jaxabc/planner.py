@@ -416,7 +416,10 @@ class Result(NamedTuple):
     clearance: jax.Array  # () certified lower bound on the clearance of `path` (capped 1.5)
     cost: jax.Array  # () colony cost of `waypoints`: the objective (length, time or energy)
     #                   plus the penalties of the config (obstacles; iabc: current, movers)
-    history: jax.Array  # (iterations,) best cost after each iteration
+    history: jax.Array  # (iterations,) the colony's best cost after each iteration, over all
+    #                      sources, certified or not: `cost` is that of the polygon picked
+    #                      after it (the polished one or the cheapest certified clear), so it
+    #                      can be lower (the polish) or higher (the best was not clear)
     evaluations: jax.Array  # () int32, cost evaluations the colony counted
     grid_length: jax.Array  # () 8-connected seed route length cell-to-cell (inf: unreachable);
     #                          the shortest route, or the fastest (cheapest) one under a current
