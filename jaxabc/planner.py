@@ -793,27 +793,44 @@ def _trapped_scene(scene: Scene, dt):
     return jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), new, scene), use
 
 
+def _scene_by_scene(fn, **jit_kw):
+    """``jax.jit`` of ``fn(scene, arg)`` for one scene or a stacked batch, one scene after
+    another (``lax.map``: ``fn``'s route searches are while loops)."""
+    def batch(scenes, arg):
+        if scenes.grid.ndim == 2:
+            return fn(scenes, arg)
+        return jax.lax.map(lambda sc: fn(sc, arg), scenes)
+
+    return jax.jit(batch, **jit_kw)
+
+
+def _anywhere(fn, **jit_kw):
+    """``jax.jit`` of whether the bool array ``fn(scene, arg)`` is true anywhere in one scene
+    or a stacked batch (vmapped: ``fn`` is cheap and loop-free)."""
+    def batch(scenes, arg):
+        if scenes.grid.ndim == 2:
+            return jnp.any(fn(scenes, arg))
+        return jnp.any(jax.vmap(lambda sc: fn(sc, arg))(scenes))
+
+    return jax.jit(batch, **jit_kw)
+
+
+def _check_concrete(scenes, name: str):
+    _check_scene(scenes)
+    if batching.is_traced(scenes):
+        raise ValueError(f"scenes: {name} needs concrete scenes (it runs before compiling the "
+                         "solve); call it outside jax.vmap/jit")
+
+
 @functools.cache
 def _trapped_scene_jit():
-    def batch(scenes, dt):
-        if scenes.grid.ndim == 2:
-            return _trapped_scene(scenes, dt)
-        return jax.lax.map(lambda sc: _trapped_scene(sc, dt), scenes)
-
-    return jax.jit(batch, static_argnums=1)
+    return _scene_by_scene(_trapped_scene, static_argnums=1)
 
 
 @functools.cache
 def _any_trapped_jit():
-    def one(scene, dt):
-        return jnp.any(movers.trapped(scene.movers, scene.grid, dt=dt)[1])
-
-    def batch(scenes, dt):
-        if scenes.grid.ndim == 2:
-            return one(scenes, dt)
-        return jnp.any(jax.vmap(lambda sc: one(sc, dt))(scenes))
-
-    return jax.jit(batch, static_argnums=1)
+    return _anywhere(lambda sc, dt: movers.trapped(sc.movers, sc.grid, dt=dt)[1],
+                     static_argnums=1)
 
 
 def block_trapped(scenes: Scene, *, dt: float = 0.1) -> Scene:
@@ -852,10 +869,7 @@ def block_trapped(scenes: Scene, *, dt: float = 0.1) -> Scene:
       >>> bool(planned.grid[0, 4]), bool(planned.movers.mask[0])
       (True, False)
     """
-    _check_scene(scenes)
-    if batching.is_traced(scenes):
-        raise ValueError("scenes: block_trapped needs concrete scenes (it runs before "
-                         "compiling the solve); call it outside jax.vmap/jit")
+    _check_concrete(scenes, "block_trapped")
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt: must be a finite number > 0, got {dt!r}")
     mv = scenes.movers
@@ -916,22 +930,12 @@ def _corridor_scene(scene: Scene, buffer):
 
 @functools.cache
 def _corridor_scene_jit():
-    def batch(scenes, buffer):
-        if scenes.grid.ndim == 2:
-            return _corridor_scene(scenes, buffer)
-        return jax.lax.map(lambda sc: _corridor_scene(sc, buffer), scenes)
-
-    return jax.jit(batch)
+    return _scene_by_scene(_corridor_scene)
 
 
 @functools.cache
 def _any_holds_jit():
-    def batch(scenes, buffer):
-        if scenes.grid.ndim == 2:
-            return jnp.any(_holds_corridor(scenes, buffer)[0])
-        return jnp.any(jax.vmap(lambda sc: _holds_corridor(sc, buffer)[0])(scenes))
-
-    return jax.jit(batch)
+    return _anywhere(lambda sc, buffer: _holds_corridor(sc, buffer)[0])
 
 
 def block_corridors(scenes: Scene, *, buffer: float = HOLD_BUFFER) -> Scene:
@@ -974,10 +978,7 @@ def block_corridors(scenes: Scene, *, buffer: float = HOLD_BUFFER) -> Scene:
       >>> bool(planned.grid[2, 4]), bool(planned.movers.mask[0])
       (True, True)
     """
-    _check_scene(scenes)
-    if batching.is_traced(scenes):
-        raise ValueError("scenes: block_corridors needs concrete scenes (it runs before "
-                         "compiling the solve); call it outside jax.vmap/jit")
+    _check_concrete(scenes, "block_corridors")
     if (isinstance(buffer, (bool, np.bool_)) or not isinstance(buffer, (int, float, np.number))
             or not (math.isfinite(buffer) and buffer >= 0)):
         raise ValueError(f"buffer: must be a finite number >= 0, got {buffer!r}")
