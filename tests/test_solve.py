@@ -857,6 +857,8 @@ def test_block_corridors_blocks_the_walkers_corridor():
         jaxabc.block_corridors(sc, buffer=-0.1)
     with pytest.raises(TypeError, match="block_corridors"):
         jaxabc.Config(block_corridors=1)
+    # Its default buffer is the avoidance rules' (the vehicle keeps it from a walker).
+    assert jaxabc.planner.HOLD_BUFFER == jaxabc.AvoidParams().buffer
 
 
 def _distance_to_corridor_line(path):
