@@ -70,6 +70,9 @@ def sections(quick: bool, peers_python: str | None):
         ("movers_suite_2", "Moving obstacles: generated scenes, the second 50 held-out seeds",
          "movers.py", ["--only", "suite", "--first", "50"]
          + (["--scenes", "3", "--rollouts", "20"] if q else [])),
+        ("movers_suite_dense", "Moving obstacles: denser generated maps than the tuned ones, "
+         "held-out seeds", "movers.py", ["--only", "suite", "--density", "0.28"]
+         + (["--scenes", "3", "--rollouts", "20"] if q else [])),
         ("streaming", "Streaming 10,000 scenes through fixed-size chunks", "streaming.py",
          ["--n", "1000", "--unique", "100"] if q else []),
         ("devices", "solve_batch sharded over 1 and 2 devices", "devices.py",

@@ -1,7 +1,7 @@
 """Moving obstacles: the speed of many rollouts, and success on generated scenes.
 
     python benchmarks/movers.py [--speed-rollouts 1000] [--envs 1,3] [--suite held-out]
-                                [--scenes 50] [--rollouts 200] [--tiny]
+                                [--scenes 50] [--rollouts 200] [--density 0.18] [--tiny]
 
 * **speed**: ``--speed-rollouts`` rollouts of ``jaxabc.simulate`` on the built-in mover scenes
   ``jaxabc.scenes.paper_movers(i)`` (plan: ``jaxabc.solve``), once as the single vmapped call
@@ -14,7 +14,8 @@
   0.3-0.5, some starting on the planned route) drawn from the tuning or the held-out seed set
   (``jaxabc.scenes.TUNING_SEEDS`` / ``HELD_OUT_SEEDS``), each planned with ``jaxabc.solve`` and
   executed ``--rollouts`` times with ``simulate_batch``: the worst scene, the 5th percentile
-  and the mean success. ``reached`` and ``collided`` are checked against an independent
+  and the mean success (``--density``: the maps' blocked fraction, to see the rules on
+  denser maps than the ones they were tuned on). ``reached`` and ``collided`` are checked against an independent
   distance-to-goal and separation computation on the returned trajectories. Every rollout
   that did not succeed is judged by ``jaxabc.hindsight.can_get_through`` on the movers'
   trajectories regenerated from its key (``jaxabc.hindsight.mover_tracks``, checked against
@@ -298,7 +299,8 @@ def suite(args, emit):
     t_all = time.perf_counter()
     t_judge = 0.0
     for seed in seeds:
-        scene = jaxabc.scenes.random_movers(jax.random.key(seed), args.shape)
+        scene = jaxabc.scenes.random_movers(jax.random.key(seed), args.shape,
+                                            density=args.density)
         plan = jaxabc.solve(scene, key=jax.random.key(0))
         untrapped = jaxabc.block_trapped(scene)
         blocked = scene.movers.count - untrapped.movers.count
@@ -403,7 +405,8 @@ def suite(args, emit):
          "separation for the whole rollout, arriving or not (waiting included). 'worst scene' "
          "etc. of a winnable row are over the scenes with a winnable rollout ('-' in the "
          "last column: none of the scene's rollouts was winnable). Scenes: "
-         f"jaxabc.scenes.random_movers(jax.random.key(seed), {tuple(args.shape)}); seeds: "
+         f"jaxabc.scenes.random_movers(jax.random.key(seed), {tuple(args.shape)}, "
+         f"density={args.density:g}); seeds: "
          f"{which}, {len(seeds)} of them ({seeds[0]}..{seeds[-1]}). Plans: jaxabc.solve, "
          f"default Config. Wall time of the suite: {wall:.0f} s, of which the hindsight "
          f"search {t_judge:.0f} s (shared machine).")
@@ -423,6 +426,8 @@ def main():
     ap.add_argument("--scenes", type=int, default=50)
     ap.add_argument("--first", type=int, default=0, help="index of the first seed in the set")
     ap.add_argument("--rollouts", type=int, default=200)
+    ap.add_argument("--density", type=float, default=0.18,
+                    help="blocked fraction of the suite's maps (random_movers' default 0.18)")
     ap.add_argument("--plan-envs", default="1,2,3,4", help="built-in mover scenes to plan")
     ap.add_argument("--plan-baseline", default="8ba02d9",
                     help="git revision of jaxabc/cost.py for 'iabc before'")
