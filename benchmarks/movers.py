@@ -15,8 +15,9 @@
   (``jaxabc.scenes.TUNING_SEEDS`` / ``HELD_OUT_SEEDS``), each planned with ``jaxabc.solve`` and
   executed ``--rollouts`` times with ``simulate_batch``: the worst scene, the 5th percentile
   and the mean success (``--density``: the maps' blocked fraction, to see the rules on
-  denser maps than the ones they were tuned on). ``reached`` and ``collided`` are checked against an independent
-  distance-to-goal and separation computation on the returned trajectories. Every rollout
+  denser maps than the ones they were tuned on). ``reached`` and ``collided`` are checked
+  against an independent distance-to-goal and separation computation on the returned
+  trajectories. Every rollout
   that did not succeed is judged by ``jaxabc.hindsight.can_get_through`` on the movers'
   trajectories regenerated from its key (``jaxabc.hindsight.mover_tracks``, checked against
   the rollout's): could any vehicle on that path, knowing the future, have reached the goal
