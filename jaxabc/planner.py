@@ -775,6 +775,16 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None, th
                           seed_tighten=config.tighten_rounds), route
 
 
+def _route_left(scene: Scene, grid):
+    """Whether ``scene`` with the grid ``grid`` (more cells blocked) still has its start and
+    goal ``margin`` clear and a route between them."""
+    h, w = grid.shape
+    ends = jnp.stack([scene.start, scene.goal])
+    ends_ok = clearance.point_clearance(ends, clearance.pad_blocked(grid), h, w) >= scene.margin
+    d = gridsearch.distance_field(grid, gridsearch.cell_of(scene.goal, h, w))
+    return jnp.all(ends_ok) & jnp.isfinite(d[gridsearch.cell_of(scene.start, h, w)])
+
+
 def _trapped_scene(scene: Scene, dt):
     """``(scene with its trapped movers' cells blocked, whether that leaves a route)`` for one
     scene (jitted below)."""
@@ -783,12 +793,7 @@ def _trapped_scene(scene: Scene, dt):
     ends, trapped = movers.trapped(mv, scene.grid, dt=dt)
     cells = movers.segment_cells(ends, mv.radius, (h, w)) & trapped[:, None, None]
     grid = scene.grid | jnp.any(cells, 0)
-    padded = clearance.pad_blocked(grid)
-    ends_ok = clearance.point_clearance(jnp.stack([scene.start, scene.goal]), padded, h,
-                                        w) >= scene.margin
-    d = gridsearch.distance_field(grid, gridsearch.cell_of(scene.goal, h, w))
-    reachable = jnp.isfinite(d[gridsearch.cell_of(scene.start, h, w)])
-    use = jnp.any(trapped) & jnp.all(ends_ok) & reachable
+    use = jnp.any(trapped) & _route_left(scene, grid)
     new = scene.with_grid(grid)._replace(movers=mv._replace(mask=mv.mask & ~trapped))
     return jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), new, scene), use
 
@@ -900,32 +905,24 @@ def _holds_corridor(scene: Scene, buffer):
 
 
 def _corridor_scene(scene: Scene, buffer):
-    """``(scene with its walkers' corridors blocked, how many walkers' corridors)`` for one
-    scene (jitted below)."""
+    """``(scene with its walkers' corridors blocked, whether any were)`` for one scene
+    (jitted below)."""
     h, w = scene.grid.shape
     mv = scene.movers
     holds, narrow = _holds_corridor(scene, buffer)
-    goal_rc = gridsearch.cell_of(scene.goal, h, w)
-    start_rc = gridsearch.cell_of(scene.start, h, w)
-    ends = jnp.stack([scene.start, scene.goal])
 
-    def route_left(grid):
-        padded = clearance.pad_blocked(grid)
-        ends_ok = clearance.point_clearance(ends, padded, h, w) >= scene.margin
-        d = gridsearch.distance_field(grid, goal_rc)
-        return jnp.all(ends_ok) & jnp.isfinite(d[start_rc])
+    def add(j, grid):
+        def block(grid):
+            seed = jnp.zeros((h, w), bool).at[gridsearch.cell_of(mv.pos[j], h, w)].set(True)
+            more = grid | (gridsearch.flood_fill(seed, narrow) & ~scene.grid)
+            return jnp.where(_route_left(scene, more), more, grid)
 
-    def add(j, carry):
-        grid, n = carry
-        seed = jnp.zeros((h, w), bool).at[gridsearch.cell_of(mv.pos[j], h, w)].set(True)
-        region = gridsearch.flood_fill(seed, narrow) & ~scene.grid
-        more = grid | region
-        ok = jax.lax.cond(holds[j], route_left, lambda g: jnp.asarray(False), more)
-        return jnp.where(ok, more, grid), n + ok.astype(jnp.int32)
+        return jax.lax.cond(holds[j], block, lambda g: g, grid)
 
-    grid, n = jax.lax.fori_loop(0, mv.pos.shape[0], add, (scene.grid, jnp.int32(0)))
+    grid = jax.lax.fori_loop(0, mv.pos.shape[0], add, scene.grid)
+    use = jnp.any(grid != scene.grid)
     new = scene.with_grid(grid)
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(n > 0, a, b), new, scene), n
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), new, scene), use
 
 
 @functools.cache
