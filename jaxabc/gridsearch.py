@@ -7,7 +7,8 @@ vertical and the two diagonal moves. A ``while_loop`` repeats passes until nothi
 pass settles every stretch of the route that is monotone in rows or in columns, so a route
 needs about one pass per change of general heading (5-8 on 256x256 city and maze maps), not
 one whole-grid sweep per step as synchronous Bellman-Ford does. Each pass is ``O(H W)`` work,
-and everything vectorises over scenes. Diagonal moves may not cut the corner of a blocked cell
+each sweep a ``fori_loop`` that updates the field's rows in place, and everything vectorises
+over scenes. Diagonal moves may not cut the corner of a blocked cell
 (the MovingAI convention).
 
 The field is exact: every value is the length of a route, each relaxation is monotone, and a
@@ -52,39 +53,62 @@ def _move_ok(free):
 _SQRT2 = math.sqrt(2.0)
 
 
-def _row_costs(free):
-    """Costs of the moves from each cell to the row above: ``(vertical, up-left, up-right)``,
-    each ``(H, W)`` float32, ``inf`` where the move is not allowed (no corner cutting)."""
-    h, w = free.shape
-    up = jnp.concatenate([jnp.zeros((1, w), bool), free[:-1]], 0)  # free[r - 1, c]
-    f = jnp.pad(free, ((0, 0), (1, 1)))
-    u = jnp.pad(up, ((0, 0), (1, 1)))
-    vert = free & up
-    left = vert & u[:, :-2] & f[:, :-2]
-    right = vert & u[:, 2:] & f[:, 2:]
+def _sweep(d, costs, reverse: bool = False):
+    """One Gauss-Seidel sweep over the rows of ``d``, in place: north to south (each row
+    relaxed from the updated row above), or south to north with ``reverse``.
 
-    def cost(ok, step):
-        return jnp.where(ok, jnp.float32(step), jnp.float32(jnp.inf))
+    ``costs`` are 3 (lateral offsets 0, -1, +1) or 5 (0, -1, +1, -2, +2: the knight moves)
+    ``(H, W)`` arrays, ``costs[k][r, c]``: the cost of the move from cell ``(r, c)`` to the
+    row the sweep comes from (``r - 1``, or ``r + 1`` with ``reverse``), column ``c`` plus the
+    offset. Or ``costs`` is the ``(H, W)`` bool free mask itself, for the octile moves of
+    :func:`distance_field` (1 and sqrt 2, no corner cutting), tested row by row instead of
+    read from cost arrays (which took a third of the field's time to build).
 
-    return cost(vert, 1.0), cost(left, _SQRT2), cost(right, _SQRT2)
+    A ``fori_loop`` that updates ``d`` row by row: on the CPU about twice as fast as a
+    ``scan`` that stacks new rows (and reversed or transposed copies of them) for the next
+    sweep, on the same float operations."""
+    h, w = d.shape
+    octile = not isinstance(costs, tuple)
+    lat = 1 if octile else (len(costs) - 1) // 2
+    inf = jnp.full((lat,), jnp.inf, d.dtype)
 
+    def shifted(prev, k, fill=inf):  # prev[c + k], fill beyond the ends
+        if k < 0:
+            return jnp.concatenate([fill[:-k], prev[:k]])
+        return jnp.concatenate([prev[k:], fill[:k]])
 
-def _sweep_down(d, costs):
-    """One north-to-south Gauss-Seidel sweep: row ``r`` relaxed from the updated row ``r-1``."""
-    cv, cl, cr = costs
-    w = d.shape[1]
+    def at(x, r):
+        return jax.lax.dynamic_index_in_dim(x, r, keepdims=False)
 
-    inf = jnp.full((1,), jnp.inf, d.dtype)
+    def body(i, carry):
+        # prev: the row swept last (not padded: a padded copy in the carry costs XLA an
+        # in-place update, 18x slower on 256x256)
+        d, prev = carry
+        r = h - 1 - i if reverse else i
+        row = at(d, r)
+        if octile:
+            # Blocked cells hold inf and stay so; a diagonal move also needs the two cells
+            # beside it free: the one beside it in the row it leaves and the one it passes in
+            # the row it enters.
+            here = at(costs, r)
+            there = at(costs, jnp.clip(r + 1 if reverse else r - 1, 0, h - 1))
+            no = jnp.zeros((1,), bool)
+            diag = jnp.float32(_SQRT2)
+            left = jnp.where(there & shifted(here, -1, no), shifted(prev, -1) + diag, jnp.inf)
+            right = jnp.where(there & shifted(here, 1, no), shifted(prev, 1) + diag, jnp.inf)
+            new = jnp.minimum(row, jnp.where(
+                here, jnp.minimum(prev + jnp.float32(1.0), jnp.minimum(left, right)), jnp.inf))
+        else:
+            a = [at(x, r) for x in costs]
+            new = jnp.minimum(jnp.minimum(row, prev + a[0]),
+                              jnp.minimum(shifted(prev, -1) + a[1], shifted(prev, 1) + a[2]))
+            if lat == 2:
+                new = jnp.minimum(new, jnp.minimum(shifted(prev, -2) + a[3],
+                                                   shifted(prev, 2) + a[4]))
+        return jax.lax.dynamic_update_index_in_dim(d, new, r, 0), new
 
-    def body(prev, x):  # prev: the updated row above
-        row, a, b, c = x
-        left = jnp.concatenate([inf, prev[:-1]])  # prev[c - 1]
-        right = jnp.concatenate([prev[1:], inf])  # prev[c + 1]
-        new = jnp.minimum(jnp.minimum(row, prev + a), jnp.minimum(left + b, right + c))
-        return new, new
-
-    _, out = jax.lax.scan(body, jnp.full((w,), jnp.inf, d.dtype), (d, cv, cl, cr))
-    return out
+    d, _ = jax.lax.fori_loop(0, h, body, (d, jnp.full((w,), jnp.inf, d.dtype)))
+    return d
 
 
 def distance_field(grid, goal_rc):
@@ -109,31 +133,23 @@ def distance_field(grid, goal_rc):
     free = ~grid
     d0 = jnp.full((h, w), jnp.inf, jnp.float32).at[goal_rc].set(0.0)
     d0 = jnp.where(free, d0, jnp.inf)
-    # Move costs for the four sweep orientations, computed once (loop invariant).
-    down, up = _row_costs(free), _row_costs(free[::-1])
-    east, west = _row_costs(free.T), _row_costs(free.T[::-1])
-
-    return _relax(d0, _sweep_down, down, up, east, west)
+    # The sweeps test the moves on the free mask (rows, then columns: transposed once).
+    ft = free.T
+    return _relax(d0, free, free, ft, ft)
 
 
-def _relax(d0, sweep, down, up, east, west):
-    """Gauss-Seidel: sweeps down, up, east and west (each with its oriented move costs) until
-    a whole pass lowers no distance."""
-
-    def one_pass(d):
-        d = sweep(d, down)
-        d = sweep(d[::-1], up)[::-1]
-        t = sweep(d.T, east)
-        t = sweep(t[::-1], west)[::-1]
-        return t.T
+def _relax(d0, down, up, east, west):
+    """Gauss-Seidel: sweeps down, up, east and west (each with its move costs, see
+    :func:`_sweep`; ``east`` and ``west`` for the transposed grid) until a whole pass lowers
+    no distance."""
 
     def body(c):
         d, _ = c
-        n = one_pass(d)
+        n = _sweep(_sweep(d, down), up, reverse=True)
+        n = _sweep(_sweep(n.T, east), west, reverse=True).T
         return n, jnp.any(n < d)
 
-    d, _ = jax.lax.while_loop(lambda c: c[1], body, (d0, jnp.asarray(True)))
-    return d
+    return jax.lax.while_loop(lambda c: c[1], body, (d0, jnp.asarray(True)))[0]
 
 
 def narrow_cells(grid):
@@ -506,32 +522,15 @@ def _move_ok16(free):
     return jnp.concatenate(oks, 0)
 
 
-def _sweep_down5(d, costs):
-    """:func:`_sweep_down` with lateral offsets up to 2 (the knight moves)."""
-    cv, c1, c2, c3, c4 = costs
-    w = d.shape[1]
-
-    def body(prev, x):  # prev: the row above, padded with two inf on both sides
-        row, a, b, c, e, f = x
-        new = jnp.minimum(jnp.minimum(jnp.minimum(row, prev[2:-2] + a),
-                                      jnp.minimum(prev[1:-3] + b, prev[3:-1] + c)),
-                          jnp.minimum(prev[:-4] + e, prev[4:] + f))
-        return jnp.pad(new, 2, constant_values=jnp.inf), new
-
-    _, out = jax.lax.scan(body, jnp.full((w + 4,), jnp.inf, d.dtype),
-                          (d, cv, c1, c2, c3, c4))
-    return out
-
-
 def _oriented(cost):
     """The move costs ``(8, H, W)`` (order :data:`MOVES`) as the ``(vertical, up-left,
     up-right)`` triples of the four sweep orientations of :func:`distance_field`: each cell's
     moves towards the row (column) that its sweep relaxes it from."""
     n, s, w, e, nw, ne, sw, se = cost
     down = (n, nw, ne)
-    up = (s[::-1], sw[::-1], se[::-1])
+    up = (s, sw, se)
     east = (w.T, nw.T, sw.T)
-    west = (e.T[::-1], ne.T[::-1], se.T[::-1])
+    west = (e.T, ne.T, se.T)
     return down, up, east, west
 
 
@@ -582,14 +581,10 @@ def weighted_distance_field(grid, goal_rc, move_cost):
     d0 = jnp.where(free, d0, jnp.inf)
     if n == 8:
         down, up, east, west = _oriented(cost)
-        sweep = _sweep_down
     else:
         down, up, east, west = (tuple(cost[i] for i in idx) for idx in _SWEEP16)
-        up = tuple(x[::-1] for x in up)
-        east = tuple(x.T for x in east)
-        west = tuple(x.T[::-1] for x in west)
-        sweep = _sweep_down5
-    return _relax(d0, sweep, down, up, east, west)
+        east, west = tuple(x.T for x in east), tuple(x.T for x in west)
+    return _relax(d0, down, up, east, west)
 
 
 def weighted_route(grid, start, goal, max_steps: int, move_cost):
