@@ -581,6 +581,7 @@ def test_distance_field_exact_on_a_maze_and_random_maps():
     for _ in range(2):
         g = rng.random((32, 32)) < rng.uniform(0.2, 0.4)
         grids.append(g)
+    goals, wants = [], []
     for g in grids:
         free = np.argwhere(~g)
         goal = tuple(int(v) for v in free[rng.integers(len(free))])
@@ -589,7 +590,17 @@ def test_distance_field_exact_on_a_maze_and_random_maps():
         np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
         fin = np.isfinite(want)
         np.testing.assert_allclose(got[fin], want[fin], rtol=1e-5)
+        goals.append(goal)
+        wants.append(want)
     assert np.nanmax(np.where(np.isfinite(want), want, np.nan)) > 0
+    # Vmapped over the three maps (the sweeps update a batched field in place; the loop runs
+    # until every field has settled, and a settled field stays as it is): as one by one.
+    batched = jax.jit(jax.vmap(lambda g, q: jaxabc.gridsearch.distance_field(g, (q[0], q[1]))))
+    got = np.asarray(batched(np.stack(grids), np.array(goals)), np.float64)
+    for b, want in enumerate(wants):
+        np.testing.assert_array_equal(np.isinf(got[b]), np.isinf(want))
+        fin = np.isfinite(want)
+        np.testing.assert_allclose(got[b][fin], want[fin], rtol=1e-5)
     # The serpentine's corner-to-corner route is long and winding (many turns).
     g = grids[0]
     assert ref.octile_distances(g, (0, 0))[-1, -1] > 3 * g.shape[0]
