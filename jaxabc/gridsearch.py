@@ -81,8 +81,8 @@ def _sweep(d, costs, reverse: bool = False):
         return jax.lax.dynamic_index_in_dim(x, r, keepdims=False)
 
     def body(i, carry):
-        # prev: the row swept last (not padded: a padded copy in the carry costs XLA an
-        # in-place update, 18x slower on 256x256)
+        # prev: the row swept last, not padded (with a padded copy in the carry XLA no
+        # longer updated d in place: 18x slower on 256x256)
         d, prev = carry
         r = h - 1 - i if reverse else i
         row = at(d, r)
