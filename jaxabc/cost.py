@@ -63,21 +63,25 @@ def sdf_corners(sdf):
     return q.reshape(-1, 4)
 
 
-def sdf_lookup(points, sdf, height, corners=None):
+def sdf_lookup(points, sdf, height, corners=None, *, index=None):
     """Bilinear interpolation of the lattice signed-distance field at world points.
 
     Args:
       points: ``(..., 2)`` world ``(x, y)``.
-      sdf: ``(SDF_RES*H + 1, SDF_RES*W + 1)`` lattice, ``Scene.sdf``.
+      sdf: ``(SDF_RES*H + 1, SDF_RES*W + 1)`` lattice, ``Scene.sdf``; or with ``index``, a
+        stack of them ``(B, ...)``, a batch's ``Scene.sdf``.
       height: ``H`` of the map (static int).
       corners: unused (accepted for compatibility: it was a faster layout of ``sdf`` for
         one wide gather; four scalar gathers from ``sdf`` are faster on CPU still).
+      index: which lattice of the stack ``sdf`` to read (``()`` int, may be traced). Reading
+        the stack in place saves copying one lattice out of it (4 MB at 256x256), which
+        XLA does before a loop that reads a slice.
 
     Returns:
       ``(...)`` interpolated signed distance (points outside the map are clamped to it).
     """
     del corners
-    ni, nj = sdf.shape
+    ni, nj = sdf.shape[-2:]
     u = jnp.clip(points[..., 0] * SDF_RES, 0.0, nj - 1.0)
     v = jnp.clip((height - points[..., 1]) * SDF_RES, 0.0, ni - 1.0)
     j0 = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, nj - 2)
@@ -88,6 +92,8 @@ def sdf_lookup(points, sdf, height, corners=None):
     # 5x slower than these.
     flat = sdf.reshape(-1)
     i = i0 * nj + j0
+    if index is not None:
+        i = i + jnp.asarray(index, jnp.int32) * (ni * nj)
     s00, s01, s10, s11 = flat[i], flat[i + 1], flat[i + nj], flat[i + nj + 1]
     top = s00 + fu * (s01 - s00)
     bot = s10 + fu * (s11 - s10)

@@ -295,16 +295,21 @@ def _walk(step, reachable, start_rc, goal_rc, max_steps: int):
     return cells[:n], length
 
 
-def _chords_clear(route, is_clear, a, offs, t, chord_ok):
-    """Which chords from route point ``a`` to the points ``a + offs`` pass the tests."""
-    n = route.shape[0]
-    j = jnp.minimum(a + offs, n - 1)
+def _chords_clear(route, is_clear, a, j, t, chord_ok):
+    """Which chords from route point ``a`` to the points ``j`` pass the tests at the
+    fractions ``t`` of their length."""
     p, q = route[a], route[j]
     pts = p[None, None] + t[None, :, None] * (q - p[None])[:, None]
     ok = jnp.all(is_clear(pts), -1)
     if chord_ok is not None:
         ok = ok & chord_ok(a, j)
-    return j, ok | (offs == 1)
+    return ok
+
+
+# Chord samples tested first, for every chord of the window (a subset of the samples, so a chord
+# that fails them fails the full test); then only the furthest chord that passed them is tested
+# at all samples, and the next one if it fails.
+_COARSE_SAMPLES = 16
 
 
 def anchor_indices(route, is_clear, *, window: int = 16, samples: int = 64,
@@ -340,6 +345,8 @@ def anchor_indices(route, is_clear, *, window: int = 16, samples: int = 64,
     n = route.shape[0]
     goal = route[-1]
     t = (jnp.arange(samples, dtype=route.dtype) + 0.5) / samples
+    stride = max(1, samples // _COARSE_SAMPLES)
+    coarse = t[stride // 2::stride]  # the same numbers as in t
     offs = jnp.arange(1, window + 1)
     stop = n if stop is None else stop
     idx0 = jnp.full((max(max_anchors, 1),), n - 1, jnp.int32)
@@ -350,8 +357,24 @@ def anchor_indices(route, is_clear, *, window: int = 16, samples: int = 64,
 
     def body(c):
         a, count, idx = c
-        j, ok = _chords_clear(route, is_clear, a, offs, t, chord_ok)
-        nxt = jnp.minimum(jnp.max(jnp.where(ok, j, a + 1)), n - 1)
+        j = jnp.minimum(a + offs, n - 1)
+        # The furthest chord that passes every test: among those that pass the coarse
+        # samples (and chord_ok), the furthest that passes all samples. One step along the
+        # route always counts as clear, so the search ends.
+        maybe = _chords_clear(route, is_clear, a, j, coarse, chord_ok) | (offs == 1)
+
+        def untested(s):
+            return ~s[2]
+
+        def test_furthest(s):
+            _, maybe, _ = s
+            k = jnp.argmax(jnp.where(maybe, offs, 0))
+            ok = _chords_clear(route, is_clear, a, j[k][None], t, None)[0] | (offs[k] == 1)
+            return k, maybe.at[k].set(False), ok
+
+        k, _, _ = jax.lax.while_loop(untested, test_furthest,
+                                     (jnp.asarray(0), maybe, jnp.asarray(False)))
+        nxt = j[k]
         idx = idx.at[count].set(nxt.astype(jnp.int32), mode="drop")
         return nxt, count + 1, idx
 

@@ -461,12 +461,15 @@ def _objective_params(scene: Scene, cfg: Config, p: Params, still: bool = False)
     return params, active
 
 
-def _seed_is_clear(scene: Scene, buffer):
+def _seed_is_clear(scene: Scene, buffer, sdf=None, index=None):
+    """The seed's chord test; ``sdf``, ``index``: read the scene's lattice from a batch's
+    stack in place (see :func:`jaxabc.cost.sdf_lookup`)."""
     h = scene.shape[0]
     thresh = scene.margin + buffer
+    sdf = scene.sdf if sdf is None else sdf
 
     def is_clear(q):
-        return sdf_lookup(q, scene.sdf, h) >= thresh
+        return sdf_lookup(q, sdf, h, index=index) >= thresh
 
     return is_clear
 
@@ -719,12 +722,13 @@ def waypoints_for(anchors: int) -> int:
 
 
 def _route_and_anchors(scene: Scene, buffer, window: int, mode: str = "length",
-                       max_crab=_P.max_crab):
+                       max_crab=_P.max_crab, sdf=None, index=None):
     """The seed's grid route, the anchors its string pulling needs and their route indices
-    (:data:`SEED_ANCHORS` of them; jitted below); ``mode``: :func:`_seed_mode`."""
+    (:data:`SEED_ANCHORS` of them; jitted below); ``mode``: :func:`_seed_mode`; ``sdf``,
+    ``index``: see :func:`_seed_is_clear`."""
     route = _seed_route(scene, mode, max_crab)
     idx, steps = gridsearch.anchor_indices(
-        route[0], _seed_is_clear(scene, buffer), window=window, samples=4 * window,
+        route[0], _seed_is_clear(scene, buffer, sdf, index), window=window, samples=4 * window,
         max_anchors=SEED_ANCHORS, chord_ok=_seed_chord_ok(scene, route, mode, max_crab, window))
     need = jnp.maximum(steps - 1, 0)  # the last anchor is the goal
     return (route, idx), jnp.where(route[2], need, 0)
@@ -759,15 +763,21 @@ def _size(scenes: Scene, config: Config, keys=None, chunk=None, devices=None, th
     crab = jnp.asarray(config.max_crab, jnp.result_type(float))
     mode = _seed_mode(config, _still_water(scenes))
     if scenes.grid.ndim == 3:
-        # Chunked like solve_batch itself, so that sizing a long batch stays within memory.
-        b = scenes.grid.shape[0]
-        keys = jax.random.split(jax.random.key(0), b) if keys is None else keys
-        # On the CPU the searches of a chunk run one scene after another on one core
-        # (_route_batch); the other cores take their own share of the batch at the same time.
         threads = batching.default_threads(threads)
-        route, need = batching.map_batch(_route_batch, scenes, keys, shared=(buffer, crab),
-                                         static=(config.window, mode), chunk=chunk,
-                                         devices=devices, threads=threads)
+        if jax.default_backend() == "cpu" and len(batching.local_mesh(devices).devices) == 1:
+            # On the CPU the searches run one scene after another on one core, each host
+            # thread with its share of the batch, read in place (batching.map_indexed; no
+            # chunk copies, and no more working memory than one scene's search per thread,
+            # so ``chunk`` does not apply).
+            route, need = batching.map_indexed(_route_one, scenes, shared=(buffer, crab),
+                                               static=(config.window, mode), threads=threads)
+        else:
+            # Chunked and sharded like solve_batch itself (_route_batch).
+            b = scenes.grid.shape[0]
+            keys = jax.random.split(jax.random.key(0), b) if keys is None else keys
+            route, need = batching.map_batch(_route_batch, scenes, keys, shared=(buffer, crab),
+                                             static=(config.window, mode), chunk=chunk,
+                                             devices=devices, threads=threads)
     else:
         route, need = _route_and_anchors_jit()(scenes, buffer, config.window, mode, crab)
     k = waypoints_for(int(jnp.max(need)))
@@ -1171,18 +1181,24 @@ def _solve_batch_routed(batch, keys, params, config, still=False):
         scenes, routes, anchors, keys)
 
 
+def _route_one(scenes, i, buffer, crab, window, mode="length"):
+    # Scene i's sdf is read from the batch's stack in place (its slice goes unused).
+    return _route_and_anchors(batching.element(scenes, i), buffer, window, mode, crab,
+                              scenes.sdf, i)
+
+
 def _route_batch(scenes, keys, buffer, crab, window, mode="length"):
     del keys  # map_batch passes keys; the route search is deterministic
 
     def one(s):
         return _route_and_anchors(s, buffer, window, mode, crab)
 
-    if jax.default_backend() == "cpu":
+    if jax.default_backend() == "cpu":  # several CPU devices (one: _size's map_indexed)
         # One scene after another: the searches are while loops (sweeps until the field
         # settles, a walk until the goal), and vmapped, every scene of a chunk would run as
         # many rounds as the slowest one, on arrays laid out for the batch. On 2 CPU cores
         # sizing 16 Berlin_1_256 scenes went from 18.1 to 7.7 ms per scene (no slower on
-        # 20x20), with the same results bit for bit (``benchmarks/movingai.py`` profiles it).
+        # 20x20), with the same results bit for bit.
         return jax.lax.map(one, scenes)
     return jax.vmap(one)(scenes)
 

@@ -158,3 +158,35 @@ def test_host_threads_from_the_environment(monkeypatch):
             batching.host_threads()
     monkeypatch.delenv("JAXABC_THREADS")
     assert batching.host_threads() >= 1
+
+
+def _rowsum(batch, i, k):  # a loop of its own per element, as the route searches are
+    x = batching.element(batch, i)
+    return {"s": jax.lax.fori_loop(0, 3, lambda _, a: a + x.sum() * k, 0.0), "x": x[::-1]}
+
+
+def test_map_indexed_runs_every_element_in_order():
+    x = jnp.arange(14.0).reshape(7, 2)
+    want = {"s": 3 * 2.0 * np.arange(14.0).reshape(7, 2).sum(1),
+            "x": np.arange(14.0).reshape(7, 2)[:, ::-1]}
+    for threads in (1, 2, 3, 7, 50):  # shares of 7, 4 (+ 1 padded), 3, 1, 1
+        out = batching.map_indexed(_rowsum, x, shared=(2.0,), threads=threads)
+        np.testing.assert_allclose(out["s"], want["s"])
+        np.testing.assert_array_equal(out["x"], want["x"])
+    traced = jax.jit(lambda a: batching.map_indexed(_rowsum, a, shared=(2.0,), threads=2))(x)
+    np.testing.assert_allclose(traced["s"], want["s"])
+    with pytest.raises(ValueError, match="threads"):
+        batching.map_indexed(_rowsum, x, shared=(2.0,), threads=0)
+
+
+def test_auto_sizing_on_threads_gives_the_one_thread_result():
+    # waypoints="auto" sizes the batch from its seed routes, searched from host threads
+    # (batching.map_indexed); one thread or three, the same K and the same plans.
+    batch = jaxabc.scenes.random_batch(jax.random.key(5), 5)
+    cfg = jaxabc.Config(num_sources=8, iterations=6, polish=0)
+    one = jaxabc.solve_batch(batch, config=cfg, threads=1)
+    three = jaxabc.solve_batch(batch, config=cfg, threads=3)
+    assert one.waypoints.shape == three.waypoints.shape
+    np.testing.assert_allclose(np.asarray(three.length), np.asarray(one.length), rtol=1e-3)
+    np.testing.assert_array_equal(np.asarray(three.feasible), np.asarray(one.feasible))
+    assert jaxabc.size_config(batch, cfg).waypoints + 2 == one.waypoints.shape[-2]  # K + ends

@@ -312,3 +312,14 @@ def test_path_objective_with_movers_partial_equals_full():
     np.testing.assert_allclose(c, direct, rtol=1e-5)
     np.testing.assert_allclose(c2, want_c, rtol=1e-5)
     np.testing.assert_allclose(aux2.duration, want_aux.duration, rtol=1e-6)
+
+
+def test_sdf_lookup_reads_a_stack_in_place(tiny_scene):
+    h = tiny_scene.shape[0]
+    stack = jnp.stack([tiny_scene.sdf, tiny_scene.sdf + 1.0, tiny_scene.sdf * 2.0])
+    pts = jnp.asarray(np.random.default_rng(1).uniform(0.01, 7.99, (50, 2)), jnp.float32)
+    for i in range(3):
+        want = np.asarray(sdf_lookup(pts, stack[i], h))
+        np.testing.assert_array_equal(np.asarray(sdf_lookup(pts, stack, h, index=i)), want)
+        traced = jax.jit(lambda k: sdf_lookup(pts, stack, h, index=k))(i)
+        np.testing.assert_array_equal(np.asarray(traced), want)

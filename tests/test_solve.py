@@ -890,3 +890,39 @@ def test_solve_goes_round_a_walkers_corridor(small_cfg, key):
     assert _distance_to_corridor_line(r.path) > 1.5
     r0 = jaxabc.solve(sc, key=key, config=small_cfg.replace(block_corridors=False))
     assert bool(r0.feasible) and _distance_to_corridor_line(r0.path) < 0.3
+
+
+def test_anchor_indices_is_the_greedy_furthest_clear_chord():
+    """The anchor search tests a few samples of every chord first and all samples only of
+    the furthest chords that pass them; its anchors are those of testing every chord of the
+    window at every sample, furthest first (computed here chord by chord). Thin obstacles,
+    which the first samples miss, make many chords fail only on the full test."""
+    rng = np.random.default_rng(4)
+    route = np.cumsum(rng.uniform(-0.2, 1.0, (120, 2)), 0).astype(np.float32)
+    route = np.concatenate([route, np.repeat(route[-1:], 8, 0)])  # padded with the goal
+    centres = jnp.asarray(route[:-8][rng.choice(112, 60)] + rng.normal(0, 1.5, (60, 2)),
+                          jnp.float32)
+
+    def clear(q):  # discs thinner than the spacing of a long chord's first samples
+        return jnp.all(jnp.sum((q[..., None, :] - centres) ** 2, -1) > 0.25 ** 2, -1)
+
+    window, samples = 16, 64
+    idx, steps = jax.jit(lambda r: gs_anchor_indices(r, clear, window=window, samples=samples,
+                                                     max_anchors=64))(jnp.asarray(route))
+    t = (np.arange(samples, dtype=np.float32) + 0.5) / samples
+    chord_clear = jax.jit(lambda p, q: jnp.all(clear(p + t[:, None] * (q - p))))
+    want, a, n, full_only = [], 0, len(route), 0
+    while not np.all(route[a] == route[-1]):
+        for off in range(window, 0, -1):
+            j = min(a + off, n - 1)
+            if off == 1 or bool(chord_clear(route[a], route[j])):
+                break
+            full_only += bool(jnp.all(clear(route[a] + t[2::4, None] * (route[j] - route[a]))))
+        want.append(j)
+        a = j
+    assert int(steps) == len(want) and full_only >= 3
+    np.testing.assert_array_equal(np.asarray(idx)[:len(want)], want)
+
+
+def gs_anchor_indices(*args, **kwargs):
+    return jaxabc.gridsearch.anchor_indices(*args, **kwargs)
