@@ -155,23 +155,27 @@ def profile(name, grid, scen, cfg, margin, seed, repeats):
     def field(s):
         return gridsearch.distance_field(s.grid, cell(s.goal))
 
-    def seed_is_clear(s):  # the seed's line-of-sight test (clearance >= margin + buffer)
-        return lambda q: jaxabc.cost.sdf_lookup(q, s.sdf, h) >= s.margin + buffer
+    def seed_is_clear(s, i):  # the seed's line-of-sight test (clearance >= margin + buffer),
+        # reading scene i's sdf from the batch in place, as the sizing does
+        return lambda q: jaxabc.cost.sdf_lookup(q, scenes.sdf, h, index=i) >= s.margin + buffer
 
     def route(s):
         return gridsearch.grid_route(s.grid, s.start, s.goal, h * w)
 
-    def anchors(s, r):
-        return gridsearch.anchor_indices(r, seed_is_clear(s), window=win,
+    def anchors(s, r, i):
+        return gridsearch.anchor_indices(r, seed_is_clear(s, i), window=win,
                                          samples=4 * win, max_anchors=planner.SEED_ANCHORS)
 
-    jit = _util.jit  # with the planner's compiler options, as solve_batch compiles
-    routes = jit(jax.vmap(route))(scenes)[0]
+    def one_by_one(f):  # on one core, one scene after another, as each sizing thread runs
+        return _util.jit(lambda *a: jax.lax.map(lambda x: f(*x), a))
+
+    routes = one_by_one(route)(scenes)[0]
     stages = [
-        ("distance field (Gauss-Seidel sweeps)", jit(jax.vmap(field)), (scenes,)),
-        ("grid route (field + walk to the goal)", jit(jax.vmap(route)), (scenes,)),
+        ("distance field (Gauss-Seidel sweeps)", one_by_one(field), (scenes,)),
+        ("grid route (field + walk to the goal)", one_by_one(route), (scenes,)),
         ("line-of-sight anchors (greedy, window "
-         f"{win}, {4 * win} samples per chord)", jit(jax.vmap(anchors)), (scenes, routes)),
+         f"{win}, {4 * win} samples per chord)", one_by_one(anchors),
+         (scenes, routes, jnp.arange(n))),
         ("sizing: route + anchors (size_config)",
          lambda s: jaxabc.size_config(s, cfg), (scenes,)),
         (f"solve_batch, all stages (K = {sized.waypoints})",
@@ -179,8 +183,9 @@ def profile(name, grid, scen, cfg, margin, seed, repeats):
     ]
     times = [1000 * _util.timed(f, *a, repeats=repeats)[1] / n for _, f, a in stages]
     total = times[-1]
-    rows = [[label, f"{t:.1f}", f"{100 * t / total:.0f} %"]
-            for (label, _, _), t in zip(stages, times, strict=True)]
+    rows = [[label + (" (1 core)" if k < 3 else ""), f"{t:.1f}",
+             f"{100 * t / total:.0f} %" if k >= 3 else "-"]
+            for k, ((label, _, _), t) in enumerate(zip(stages, times, strict=True))]
     rows.append(["rest of the solve (colony, certification, smoothing)",
                  f"{total - times[3]:.1f}", f"{100 * (total - times[3]) / total:.0f} %"])
     return f"{name}, batch of {n}", rows
@@ -314,9 +319,13 @@ def main(argv=None):
         scen = longest(jio.read_scen(args.data / scen_file), args.n_profile, args.skip)
         title, rows = profile(f"{args.profile} ({grid.shape[0]}x{grid.shape[1]})", grid, scen,
                               cfg, args.margin, args.seed, max(args.repeats, 1))
-        text += (f"\nWhere the time goes: {title} (each stage jitted and vmapped on its own, "
-                 f"timed after compilation, median of {max(args.repeats, 1)}; the sizing "
-                 "stage is what solve_batch runs before the solve):\n\n"
+        text += (f"\nWhere the time goes: {title} (timed after compilation, median of "
+                 f"{max(args.repeats, 1)}). The sizing is what solve_batch runs before the "
+                 "solve: its seed searches, one scene after another from each of the host "
+                 "threads (`threads=`, default all cores). The first three stages are its "
+                 "parts, each jitted on its own and run on one core (the grid route includes "
+                 "the field), so route plus anchors is about the sizing time times the "
+                 "cores; the shares are of solve_batch on all cores:\n\n"
                  + _util.table(PROFILE_HEADER, rows) + "\n")
     print(text)
     if args.md:

@@ -111,12 +111,16 @@ def _sweep(d, costs, reverse: bool = False):
     return d
 
 
-def distance_field(grid, goal_rc):
+def distance_field(grid, goal_rc, start_rc=None):
     """8-connected, no-corner-cutting distance from every cell to ``goal_rc``.
 
     Args:
       grid: ``(H, W)`` bool, True = blocked.
       goal_rc: ``(row, col)`` of the goal cell.
+      start_rc: optional ``(row, col)``: the sweeps stop once every cell nearer the goal than
+        about the start is final (see :func:`_relax`). Those cells, and so the start's
+        distance and the route down the field from it (:func:`grid_route`), are bit for bit
+        those of the full field; the other cells may hold more than their distance.
 
     Returns:
       ``(H, W)`` float32 path lengths in cells (``inf`` where unreachable or blocked).
@@ -135,19 +139,31 @@ def distance_field(grid, goal_rc):
     d0 = jnp.where(free, d0, jnp.inf)
     # The sweeps test the moves on the free mask (rows, then columns: transposed once).
     ft = free.T
-    return _relax(d0, free, free, ft, ft)
+    return _relax(d0, free, free, ft, ft, start_rc)
 
 
-def _relax(d0, down, up, east, west):
+def _relax(d0, down, up, east, west, start_rc=None):
     """Gauss-Seidel: sweeps down, up, east and west (each with its move costs, see
     :func:`_sweep`; ``east`` and ``west`` for the transposed grid) until a whole pass lowers
-    no distance."""
+    no distance; with ``start_rc``, until a whole pass lowers no distance to below ``T``, a
+    little more than the start's distance.
+
+    Why that is exact below ``T``: a pass relaxes every cell from each of its neighbours, and
+    values only fall. Once a whole pass has lowered nothing to below ``T``, a later pass could
+    give a cell a value below ``T`` only from a neighbour below ``T`` that changed after that
+    pass, which by the same argument cannot happen first. So every cell below ``T`` is final,
+    every other cell holds at least ``T``, and a descent from the start (where every cell on
+    the way is below ``T``) takes the same steps as on the full field."""
 
     def body(c):
         d, _ = c
         n = _sweep(_sweep(d, down), up, reverse=True)
         n = _sweep(_sweep(n.T, east), west, reverse=True).T
-        return n, jnp.any(n < d)
+        lower = n < d
+        if start_rc is not None:
+            ds = n[start_rc[0], start_rc[1]]
+            lower = lower & (n < ds + jnp.maximum(1e-3 * ds, 1e-3))  # inf: the full field
+        return n, jnp.any(lower)
 
     return jax.lax.while_loop(lambda c: c[1], body, (d0, jnp.asarray(True)))[0]
 
@@ -230,8 +246,8 @@ def grid_route(grid, start, goal, max_steps: int):
     """
     h, w = grid.shape
     goal_rc = cell_of(goal, h, w)
-    d = distance_field(grid, goal_rc)
     start_rc = jnp.stack(cell_of(start, h, w))
+    d = distance_field(grid, goal_rc, start_rc)
     reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
     cells, _ = _walk(_descend(d, _move_ok(~jnp.asarray(grid, bool))), reachable, start_rc,
                      jnp.stack(goal_rc), max_steps)
@@ -565,7 +581,7 @@ def _check_moves(move_cost) -> int:
     return n
 
 
-def weighted_distance_field(grid, goal_rc, move_cost):
+def weighted_distance_field(grid, goal_rc, move_cost, start_rc=None):
     """Cost of the cheapest 8-connected route from every cell to ``goal_rc`` under per-move
     costs (the same sweeps as :func:`distance_field`, with a cost per cell and direction).
 
@@ -581,6 +597,8 @@ def weighted_distance_field(grid, goal_rc, move_cost):
       move_cost: ``(8, H, W)`` float32, non-negative (``inf``: not a move); or ``(16, H, W)``
         for the 16 moves of :data:`MOVES16` (the knight moves allowed when the four cells
         that their segment passes through are free).
+      start_rc: optional ``(row, col)``: stop early as :func:`distance_field` does (exact
+        for the cells cheaper than about the start, and for the route from it).
 
     Returns:
       ``(H, W)`` float32 route costs to the goal (``inf`` where unreachable or blocked).
@@ -607,7 +625,7 @@ def weighted_distance_field(grid, goal_rc, move_cost):
     else:
         down, up, east, west = (tuple(cost[i] for i in idx) for idx in _SWEEP16)
         east, west = tuple(x.T for x in east), tuple(x.T for x in west)
-    return _relax(d0, down, up, east, west)
+    return _relax(d0, down, up, east, west, start_rc)
 
 
 def weighted_route(grid, start, goal, max_steps: int, move_cost):
@@ -643,13 +661,13 @@ def weighted_route(grid, start, goal, max_steps: int, move_cost):
     n = _check_moves(move_cost)
     ok = _move_ok(free) if n == 8 else _move_ok16(free)
     cost = jnp.where(ok, jnp.asarray(move_cost, jnp.float32), jnp.inf)
-    d = weighted_distance_field(grid, goal_rc, cost)
+    start_rc = jnp.stack(cell_of(start, h, w))
+    d = weighted_distance_field(grid, goal_rc, cost, start_rc)
     table = MOVES16[:n]
     steps = jnp.array([math.hypot(dr, dc) for dr, dc in table], jnp.float32)
     moves = jnp.array(table, jnp.int32)
     pad = 1 if n == 8 else 2
     dp = jnp.pad(d, pad, constant_values=jnp.inf)
-    start_rc = jnp.stack(cell_of(start, h, w))
     reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
 
     def step(rc, goal_rc):

@@ -791,8 +791,9 @@ def _route_left(scene: Scene, grid):
     h, w = grid.shape
     ends = jnp.stack([scene.start, scene.goal])
     ends_ok = clearance.point_clearance(ends, clearance.pad_blocked(grid), h, w) >= scene.margin
-    d = gridsearch.distance_field(grid, gridsearch.cell_of(scene.goal, h, w))
-    return jnp.all(ends_ok) & jnp.isfinite(d[gridsearch.cell_of(scene.start, h, w)])
+    start_rc = gridsearch.cell_of(scene.start, h, w)
+    d = gridsearch.distance_field(grid, gridsearch.cell_of(scene.goal, h, w), start_rc)
+    return jnp.all(ends_ok) & jnp.isfinite(d[start_rc])
 
 
 def _trapped_scene(scene: Scene, dt):

@@ -606,6 +606,44 @@ def test_distance_field_exact_on_a_maze_and_random_maps():
     assert ref.octile_distances(g, (0, 0))[-1, -1] > 3 * g.shape[0]
 
 
+def test_distance_field_stopped_at_the_start_is_exact_up_to_it():
+    """With ``start_rc`` the sweeps stop once the cells nearer the goal than the start are
+    final: those equal an independent Dijkstra, bit for bit the full field, and no cell is
+    below its distance; the route from the start is the full field's."""
+    rng = np.random.default_rng(8)
+    gs = jaxabc.gridsearch
+    dist = jax.jit(gs.distance_field)
+    early = jax.jit(lambda g, q, s: gs.distance_field(g, q, s))
+    route = jax.jit(gs.grid_route, static_argnums=3)
+    stopped_early = 0
+    for trial in range(6):
+        g = _serpentine(32) if trial == 0 else rng.random((32, 32)) < 0.3
+        free = np.argwhere(~g)
+        goal, start = (tuple(int(v) for v in free[rng.integers(len(free))]) for _ in range(2))
+        want = ref.octile_distances(g, goal)
+        full = np.asarray(dist(g, goal))
+        got = np.asarray(early(g, goal, start))
+        below = want < want[start] + 1.0
+        np.testing.assert_array_equal(got[below], full[below])
+        np.testing.assert_allclose(got[below], want[below], rtol=1e-5)
+        assert np.all(got >= full)
+        stopped_early += int(np.any(got != full))
+        # The route down the field, as the full field's steepest descent gives it.
+        pts = np.asarray(route(g, jnp.asarray(ref.cell_centre(g.shape, *start), jnp.float32),
+                               jnp.asarray(ref.cell_centre(g.shape, *goal), jnp.float32),
+                               400)[0])
+        cells = [ref.xy_to_cell(g.shape, *p) for p in pts[1:]]
+        here = start
+        for nxt in cells:
+            if here == goal:
+                assert nxt == goal
+                continue
+            assert full[nxt] + math.hypot(nxt[0] - here[0], nxt[1] - here[1]) == pytest.approx(
+                full[here], rel=1e-6)
+            here = nxt
+    assert stopped_early >= 2  # the test can tell a full field from a stopped one
+
+
 def test_route_walk_stops_pads_and_truncates():
     """The walk stops at the goal and pads with it; a short ``max_steps`` truncates the same
     route; an unreachable goal leaves the route at the start (checked against a Dijkstra)."""
