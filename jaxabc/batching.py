@@ -17,7 +17,7 @@ solve) over a batch of any size:
   from its own host thread, with chunks of at most ``ceil(B / threads)`` elements. XLA on the
   CPU runs one call of the planner's programs on about one core and runs calls from
   different threads side by side, so :func:`jaxabc.solve_batch` uses every core this way
-  (on 2 cores: 1.4-1.8x the scenes per second on 256 random 20x20 scenes in three runs,
+  (on 2 cores: 1.3-1.8x the scenes per second on 256 random 20x20 scenes in four runs,
   ``benchmarks/throughput.py``; 1.5x on 16 scenes of a 256x256 city map). Those chunks are
   sliced on the device and their results stay there.
 * **Progress** on request, with :func:`jaxabc.progress.bar`.
