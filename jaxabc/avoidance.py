@@ -82,7 +82,10 @@ class AvoidParams(NamedTuple):
     aside_speed: float = 0.8  # lateral speed while stepping aside / returning
     lookahead: float = 3.0  # local target of L_st: this far ahead along the path
     same_direction: float = 0.7  # cos of the angle for "same" / "opposite" direction
-    horizon: float = 2.0  # time over which an action's closest approach is predicted
+    horizon: float = 3.0  # time over which an action's closest approach is predicted (3.0,
+    #                       not 2.0, since a walker that closes in slowly on a vehicle waiting
+    #                       stepped aside is then seen in time to back off; tuned on
+    #                       TUNING_SEEDS, seeds 200-499 and the density-0.28 seeds 500-599)
     commit: float = 0.3  # how long an action is held before an escape manoeuvre may follow
     buffer: float = 0.1  # predicted worst-case separation beyond a mover's radius that is safe
     samples: int = 13  # time samples of the prediction over the horizon
