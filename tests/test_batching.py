@@ -181,12 +181,14 @@ def test_map_indexed_runs_every_element_in_order():
 
 def test_auto_sizing_on_threads_gives_the_one_thread_result():
     # waypoints="auto" sizes the batch from its seed routes, searched from host threads
-    # (batching.map_indexed); one thread or three, the same K and the same plans.
-    batch = jaxabc.scenes.random_batch(jax.random.key(5), 5)
+    # (batching.map_indexed); one thread or two, the same K and the same plans.
+    # Both solve in chunks of 2 scenes (one compilation of the colony); the sizing searches
+    # the 4 scenes in one call, or in two calls of 2 side by side.
+    batch = jaxabc.scenes.random_batch(jax.random.key(5), 4)
     cfg = jaxabc.Config(num_sources=8, iterations=6, polish=0)
-    one = jaxabc.solve_batch(batch, config=cfg, threads=1)
-    three = jaxabc.solve_batch(batch, config=cfg, threads=3)
-    assert one.waypoints.shape == three.waypoints.shape
-    np.testing.assert_allclose(np.asarray(three.length), np.asarray(one.length), rtol=1e-3)
-    np.testing.assert_array_equal(np.asarray(three.feasible), np.asarray(one.feasible))
+    one = jaxabc.solve_batch(batch, config=cfg, threads=1, chunk=2)
+    two = jaxabc.solve_batch(batch, config=cfg, threads=2)
+    assert one.waypoints.shape == two.waypoints.shape
+    np.testing.assert_allclose(np.asarray(two.length), np.asarray(one.length), rtol=1e-3)
+    np.testing.assert_array_equal(np.asarray(two.feasible), np.asarray(one.feasible))
     assert jaxabc.size_config(batch, cfg).waypoints + 2 == one.waypoints.shape[-2]  # K + ends
