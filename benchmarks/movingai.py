@@ -148,19 +148,15 @@ def profile(name, grid, scen, cfg, margin, seed, repeats):
     win = sized.window
     buffer = jnp.asarray(cfg.penalty_buffer, jnp.float32)
 
-    def cell(p):  # the cell (row, col) that holds point p
-        return (jnp.clip(h - 1 - jnp.floor(p[1]).astype(jnp.int32), 0, h - 1),
-                jnp.clip(jnp.floor(p[0]).astype(jnp.int32), 0, w - 1))
-
     def field(s):
-        return gridsearch.distance_field(s.grid, cell(s.goal))
+        return gridsearch.distance_field(s.grid, gridsearch.cell_of(s.goal, h, w))
+
+    def route(s):
+        return gridsearch.grid_route(s.grid, s.start, s.goal, h * w)
 
     def seed_is_clear(s, i):  # the seed's line-of-sight test (clearance >= margin + buffer),
         # reading scene i's sdf from the batch in place, as the sizing does
         return lambda q: jaxabc.cost.sdf_lookup(q, scenes.sdf, h, index=i) >= s.margin + buffer
-
-    def route(s):
-        return gridsearch.grid_route(s.grid, s.start, s.goal, h * w)
 
     def anchors(s, r, i):
         return gridsearch.anchor_indices(r, seed_is_clear(s, i), window=win,

@@ -945,8 +945,8 @@ def test_anchor_indices_is_the_greedy_furthest_clear_chord():
         return jnp.all(jnp.sum((q[..., None, :] - centres) ** 2, -1) > 0.25 ** 2, -1)
 
     window, samples = 16, 64
-    idx, steps = jax.jit(lambda r: gs_anchor_indices(r, clear, window=window, samples=samples,
-                                                     max_anchors=64))(jnp.asarray(route))
+    idx, steps = jax.jit(lambda r: jaxabc.gridsearch.anchor_indices(
+        r, clear, window=window, samples=samples, max_anchors=64))(jnp.asarray(route))
     t = (np.arange(samples, dtype=np.float32) + 0.5) / samples
     chord_clear = jax.jit(lambda p, q: jnp.all(clear(p + t[:, None] * (q - p))))
     want, a, n, full_only = [], 0, len(route), 0
@@ -960,7 +960,3 @@ def test_anchor_indices_is_the_greedy_furthest_clear_chord():
         a = j
     assert int(steps) == len(want) and full_only >= 3
     np.testing.assert_array_equal(np.asarray(idx)[:len(want)], want)
-
-
-def gs_anchor_indices(*args, **kwargs):
-    return jaxabc.gridsearch.anchor_indices(*args, **kwargs)
