@@ -33,13 +33,17 @@ Once no rule asks for it, the vehicle returns to its track and its nominal speed
 (:func:`predicted_separation`): the vehicle holds the rule's action for ``commit`` and then takes
 the best of a few escape manoeuvres (stop or back off, on the track or stepping aside; or run
 ahead fast), at the acceleration and lateral-speed limits, inside the corridor around the path
-that keeps the static margin. Constant-velocity movers are extrapolated; a random walker may turn
+that keeps the static margin. Constant-velocity movers are extrapolated, except a trapped one
+(:func:`jaxabc.movers.trapped`, :func:`shuttles`), predicted shuttling between the ends of its
+short segment; a random walker may turn
 at any moment, so it may be anywhere within ``speed * t`` of where it is now (``worst_case``;
 along the four compass directions, so within ``|dx| + |dy| <= speed * t``, ``compass``).
 If the worst predicted separation after the rule falls below ``buffer``, the candidate action
 (every speed - fast, nominal, slow, stop, back - on the track or stepping aside to either side)
 that keeps ``buffer`` and makes the most progress acts instead, or, if none does, the one with
-the largest predicted separation. The paper's rules use only the times to the conflict point,
+the largest predicted separation, less :data:`W_CERTAIN` times its shortfall below ``buffer``
+from the constant-velocity movers alone (their approach is certain, a walker's worst case only
+possible). The paper's rules use only the times to the conflict point,
 which cannot see a mover that is already on the vehicle's line, a bend of the path ahead, or a
 random walker that turns; the check covers all three.
 
@@ -261,6 +265,9 @@ class MoverView(NamedTuple):
     live: jax.Array  # (M,) bool, the ones that count
     walk: jax.Array  # (M,) bool, random walkers (may turn at any moment)
     speed: jax.Array  # (M,) random-walk speeds
+    # (M, 2, 2) the two ends of a trapped mover's segment (jaxabc.movers.trapped: it shuttles
+    # between them for ever), NaN for the other movers; None: no mover is known trapped
+    shuttle: jax.Array | None = None
 
 
 def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams):
@@ -286,6 +293,14 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
     """
     tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params)
     return reduce(_approach(qx, qy, tau_np, tau, track, movers, params))
+
+
+def _split_separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams):
+    """``(separations, the same over the constant-velocity movers alone)``, from one
+    prediction (each action's best way out taken for each on its own)."""
+    tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params)
+    both = _approach(qx, qy, tau_np, tau, track, movers, params, split=True)
+    return reduce(both[0]), reduce(both[1])
 
 
 def separation_of(track, vehicle: Vehicle, movers: MoverView, index, params: AvoidParams):
@@ -381,12 +396,14 @@ def _take(x, idx):
     return _expand(x[None], np.asarray(idx))[0]
 
 
-def _approach(qx, qy, tau_np, tau, track, movers: MoverView, params: AvoidParams):
+def _approach(qx, qy, tau_np, tau, track, movers: MoverView, params: AvoidParams,
+              split: bool = False):
     """Worst approach (minus radius) of the movers to the vehicle's predicted positions
     ``qx, qy`` (``(n_tau, P)``) over the samples and between them (:func:`separations`).
 
     Returns:
-      ``(P,)`` (``inf`` with no live mover).
+      ``(P,)`` (``inf`` with no live mover); with ``split``, ``((P,), (P,))``: that and the
+      worst approach of the constant-velocity movers alone.
     """
     m, vm, radius, live = movers.pos, movers.vel, movers.radius, movers.live
     walk, speed = movers.walk, movers.speed
@@ -422,6 +439,13 @@ def _approach(qx, qy, tau_np, tau, track, movers: MoverView, params: AvoidParams
     else:
         cxt = mx[col] + t3 * hx[col]
         cyt = my[col] + t3 * hy[col]
+        if params.worst_case and movers.shuttle is not None:
+            # A trapped mover turns back at the ends of its short segment within a few
+            # steps: predicted moving on along its line, it seemed to clear a passage that it
+            # was about to sweep again (collisions on the tuning scenes).
+            sx, sy, on = _shuttle_centres(m, vm, movers.shuttle, tau)
+            cxt = jnp.where(on[None, :, None], sx[:, :, None], cxt)
+            cyt = jnp.where(on[None, :, None], sy[:, :, None], cyt)
     dx = qx[:, None] - cxt
     dy = qy[:, None] - cyt
     if params.worst_case and params.compass:
@@ -435,6 +459,9 @@ def _approach(qx, qy, tau_np, tau, track, movers: MoverView, params: AvoidParams
     between = 0.5 * (sep[1:] + sep[:-1] - dq - dm)
     sep = jnp.minimum(_lead_min(sep), _lead_min(between))  # (M*H, A*F)
     sep = jnp.where(ok[col], sep, jnp.inf)
+    if split:
+        cv = ~walk if params.worst_case else jnp.repeat(~walk, 5)
+        return _lead_min(sep), _lead_min(jnp.where(cv[col], sep, jnp.inf))
     return _lead_min(sep)
 
 
@@ -443,6 +470,34 @@ def _lead_min(x):
     the leading axis into the elementwise work that produces ``x`` and then runs it several
     times slower (not vectorised)."""
     return functools.reduce(jnp.minimum, [x[i] for i in range(x.shape[0])])
+
+
+def _shuttle_centres(m, vm, ends, tau):
+    """Where trapped movers are at times ``tau`` (``(n,)``, from now) as they shuttle between
+    the ends of their segments (``ends (M, 2, 2)``, NaN for movers that are not trapped) at
+    their speed: a triangle wave along the segment, from the mover's place and heading now
+    (to within a step of the simulation: :func:`jaxabc.movers.advance` holds a mover for a
+    step where it turns).
+
+    Returns:
+      ``(x, y, trapped)``: ``(n, M)`` each, and ``(M,)`` bool.
+    """
+    a, b = ends[:, 0], ends[:, 1]
+    on = jnp.all(jnp.isfinite(ends), (1, 2))
+    a = jnp.where(on[:, None], a, m)
+    b = jnp.where(on[:, None], b, m)
+    seg = b - a
+    length = jnp.sqrt(jnp.sum(seg * seg, -1))
+    e = seg / jnp.maximum(length, 1e-9)[:, None]
+    s0 = jnp.clip(jnp.sum((m - a) * e, -1), 0.0, length)  # (M,) where it is on the segment
+    v = jnp.sum(vm * e, -1)  # signed speed along the segment
+    period = 2.0 * jnp.maximum(length, 1e-9)
+    u = jnp.mod(s0[None] + v[None] * tau[:, None], period[None])  # (n, M), unfolded
+    s = jnp.where(u > length[None], period[None] - u, u)
+    s = jnp.where(length[None] > 1e-6, s, 0.0)
+    x = a[None, :, 0] + s * e[None, :, 0]
+    y = a[None, :, 1] + s * e[None, :, 1]
+    return x, y, on
 
 
 def _bounce_centres(m, vm, radius, padded, tau, step):
@@ -501,6 +556,12 @@ def predicted_separation(track, sigma, offset, k_now, s_nom, v0, m, vm, radius, 
 # MARGIN_CAP), then staying on the track, then sticking to the previous action; among unsafe
 # ones, the largest separation (sticking to the previous action breaks near-ties).
 SAFE_BONUS = 10.0
+# Among unsafe actions, the shortfall below ``buffer`` of the separation from the
+# constant-velocity movers alone (whose motion is known, so the approach is certain) counts
+# this many times more than the worst case over all: no action is safe from a random walker's
+# worst case, but one that runs into a mover whose path is known is the worse choice (it
+# drove vehicles into trapped movers on the tuning scenes).
+W_CERTAIN = 10.0
 W_MARGIN = 0.3
 MARGIN_CAP = 0.5
 W_SIDE = 0.1
@@ -547,7 +608,7 @@ def choose(obs: Observation, track, params: AvoidParams) -> Action:
     rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius, mv.live,
                         obs.room_left, obs.room_right, params)
     near = near_mask(obs, params)
-    sep = separations(track, veh, mv._replace(live=near), params)
+    sep, sep_cv = _split_separations(track, veh, mv._replace(live=near), params)
     codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
     default_k = _action_factor(codes, params)
     match = (codes == rule) & (ks == default_k) & (sides == jnp.where(rule == ASIDE, side, 0.0))
@@ -558,7 +619,8 @@ def choose(obs: Observation, track, params: AvoidParams) -> Action:
         safe,
         SAFE_BONUS + ks + W_MARGIN * jnp.minimum(sep - params.buffer, MARGIN_CAP)
         - W_SIDE * jnp.abs(sides) + W_STICK * is_prev,
-        sep + W_STICK_UNSAFE * is_prev)
+        sep + W_STICK_UNSAFE * is_prev
+        + W_CERTAIN * jnp.minimum(sep_cv - params.buffer, 0.0))
     best = jnp.argmax(score)
     ok = safe[rule_idx]
     return Action(jnp.where(ok, rule, codes[best]).astype(jnp.int32),
@@ -785,6 +847,8 @@ class Env(NamedTuple):
     dt: float  # time step (static)
     shape: tuple  # (H, W) (static)
     params: AvoidParams  # (static)
+    # (M, 2, 2) trapped movers' segment ends, NaN for the others (MoverView.shuttle)
+    shuttle: jax.Array | None = None
 
     def clear_at(self, q):
         """Clearance of points ``q (..., 2)`` from the static obstacles (capped at 2)."""
@@ -797,10 +861,34 @@ def make_env(scene, path, *, dt: float = 0.1, params: AvoidParams | None = None)
     return _env(scene, _check(scene, path, dt, 1, params), dt, params)
 
 
-def _env(scene, path, dt, params) -> Env:
+def _env(scene, path, dt, params, shuttle: bool = True) -> Env:
     return Env(corridor(scene, path, params), scene.movers, clearance.pad_blocked(scene.grid),
                scene.current, scene.usv_speed, scene.margin, float(dt),
-               tuple(int(s) for s in scene.grid.shape[-2:]), params)
+               tuple(int(s) for s in scene.grid.shape[-2:]), params,
+               shuttles(scene, dt=dt) if shuttle else None)
+
+
+def shuttles(scene, *, dt: float = 0.1):
+    """``(M, 2, 2)``: the segment ends of the scene's trapped movers
+    (:func:`jaxabc.movers.trapped`, with the simulation's ``dt``), NaN for the other movers:
+    what the rules predict those movers by (:class:`MoverView`'s ``shuttle``).
+
+    Examples:
+      >>> import numpy as np, jaxabc
+      >>> g = np.ones((3, 5), bool); g[1, 1:4] = False  # a closed channel, x in [1, 4]
+      >>> mv = jaxabc.Movers.constant_velocity([[2.5, 1.5]], [[0.5, 0.0]], radius=0.4)
+      >>> ends = shuttles(jaxabc.Scene.from_grid(g, (1.5, 1.5), (3.5, 1.5), movers=mv))
+      >>> [round(float(x), 2) for x in ends[0, :, 0]]
+      [1.4, 3.6]
+    """
+    return _shuttle_ends(scene.movers, scene.grid, float(dt))
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _shuttle_ends(movers, grid, dt):
+    # jitted: called outside a jit, trapped's scan would compile again for every scene
+    ends, trapped = _mov.trapped(movers, grid, dt=dt)
+    return jnp.where(trapped[:, None, None], ends, jnp.nan)
 
 
 class EnvState(NamedTuple):
@@ -840,7 +928,8 @@ def observe(state: EnvState, env: Env) -> Observation:
     left, right = c.room(state.sigma)
     full = env.params.aside_offset - ROOM_FULL_TOL
     return Observation(Vehicle(p, e, s_nom, state.k, state.sigma, state.offset, env.v0),
-                       MoverView(state.pos, state.vel, mv.radius, mv.mask, mv.walk, mv.speed),
+                       MoverView(state.pos, state.vel, mv.radius, mv.mask, mv.walk, mv.speed,
+                                 env.shuttle),
                        left >= full, right >= full, state.prev)
 
 
@@ -1161,7 +1250,7 @@ def _only_near(obs: Observation, near, k: int) -> Observation:
     :func:`choose` when at most ``k`` are near: the others count for nothing there)."""
     idx = jnp.nonzero(near, size=k, fill_value=0)[0]
     valid = jnp.arange(k) < jnp.sum(near)
-    mv = MoverView(*(a[idx] for a in obs.movers))
+    mv = MoverView(*(None if a is None else a[idx] for a in obs.movers))
     return obs._replace(movers=mv._replace(live=mv.live & valid & near[idx]))
 
 
@@ -1225,9 +1314,9 @@ def _grouped_rules(obs: Observation, busy, env: Env, group: int) -> Action:
     return acts
 
 
-@functools.partial(jax.jit, static_argnames=("dt", "params"))
-def _pool_reset(scene, path, keys, obs, st, fresh, *, dt, params):
-    env = _env(scene, path, dt, params)
+@functools.partial(jax.jit, static_argnames=("dt", "params", "shuttle"))
+def _pool_reset(scene, path, keys, obs, st, fresh, *, dt, params, shuttle=True):
+    env = _env(scene, path, dt, params, shuttle)
     o2, s2 = jax.vmap(lambda k: reset(k, scene, env))(keys)
 
     def pick(new, old):
@@ -1236,13 +1325,14 @@ def _pool_reset(scene, path, keys, obs, st, fresh, *, dt, params):
     return (jax.tree_util.tree_map(pick, o2, obs), jax.tree_util.tree_map(pick, s2, st))
 
 
-@functools.partial(jax.jit, static_argnames=("dt", "params", "rules", "chunk", "group"))
+@functools.partial(jax.jit, static_argnames=("dt", "params", "rules", "chunk", "group",
+                                             "shuttle"))
 def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, low, *, dt, params, rules, chunk,
-                group):
+                group, shuttle=True):
     """``chunk`` steps of the pool; ``low`` carries each slot's smallest separation and
     clearance so far over the rows of its rollout (what :func:`summarize` takes the minimum
     of: separations up to arrival, clearances of every row)."""
-    env = _env(scene, path, dt, params)
+    env = _env(scene, path, dt, params, shuttle)
     busy0 = ids >= 0
     steps = step_keys.shape[1] - chunk  # (see simulate_batch)
     rows = jnp.clip(t0[:, None] + jnp.arange(chunk), 0, step_keys.shape[1] - 1)
@@ -1270,11 +1360,12 @@ def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, low, *, dt, params, ru
     return obs, st, low, jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), frames)
 
 
-@functools.partial(jax.jit, static_argnames=("dt", "params"))
-def _pool_finish(scene, path, arrived, last, clear_low, n_run, steps, *, dt, params):
+@functools.partial(jax.jit, static_argnames=("dt", "params", "shuttle"))
+def _pool_finish(scene, path, arrived, last, clear_low, n_run, steps, *, dt, params,
+                 shuttle=True):
     """``reached`` and ``min_clearance`` of the pool's rollouts (as :func:`summarize` has
     them: the rows from ``n_run`` on hold the path's end)."""
-    env = _env(scene, path, dt, params)
+    env = _env(scene, path, dt, params, shuttle)
     end = env.corridor.path[-1]
     last = jnp.where((n_run < steps)[:, None], end, last)
     at_goal = jnp.sqrt(jnp.sum((last - scene.goal) ** 2, -1)) <= GOAL_TOLERANCE
@@ -1360,8 +1451,11 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
     t0 = np.zeros(s, np.int64)
     pending = 0
     first = split[:, 0]
-    kw = dict(dt=float(dt), params=params)
-    o0, s0 = jax.vmap(lambda k: reset(k, scene, _env(scene, path, dt, params)))(
+    # Without a trapped mover the programs are built without the shuttling prediction (the
+    # same result; it costs about a tenth of the rollouts' time where it is computed).
+    shuttle = bool(np.any(np.isfinite(np.asarray(shuttles(scene, dt=dt)))))
+    kw = dict(dt=float(dt), params=params, shuttle=shuttle)
+    o0, s0 = jax.vmap(lambda k: reset(k, scene, _env(scene, path, dt, params, shuttle)))(
         jnp.repeat(first[:1], s))
     obs, st = o0, s0
     finals = {name: np.zeros((n,) + a.shape[1:], a.dtype)

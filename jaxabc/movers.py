@@ -193,30 +193,42 @@ def predict(movers: Movers, t, horizon):
     return centres, radii
 
 
-TRAP_STEPS = 100  # steps of ``dt`` within which two reversals mark a trapped mover
+TRAP_STEPS = 400  # steps of ``dt`` simulated to find a mover's two turning points
+TRAP_LENGTH = 3.0  # cells: a mover shuttling on a segment no longer than this is trapped
 
 
-def trapped(movers: Movers, grid, *, dt: float = 0.1, steps: int = TRAP_STEPS):
+def trapped(movers: Movers, grid, *, dt: float = 0.1, steps: int | None = None,
+            max_length: float | None = None):
     """Constant-velocity movers that shuttle for ever on one short segment.
 
     A constant-velocity mover keeps its line of travel and reverses where its next position
     would come within its radius of a blocked cell or the border (:func:`advance`). Once it
-    has reversed twice, it moves back and forth between those two turning points for ever, so
-    a mover that reverses twice within ``steps`` steps of ``dt`` (the motion of
-    :func:`advance` is simulated, from the movers' current state) never leaves the segment
-    between them: in a narrow passage it is as good as a static obstacle. Random walkers are
-    never trapped (they turn at random).
+    has reversed twice, it moves back and forth between those two turning points for ever. A
+    mover that reverses twice within ``steps`` steps of ``dt`` (the motion of :func:`advance`
+    is simulated, from the movers' current state) on a segment no longer than ``max_length``
+    never leaves that short segment: in a narrow passage it is as good as a static obstacle.
+    Random walkers are never trapped (they turn at random).
+
+    The test is the segment's length, not how soon the mover turns: a slow mover on a short
+    segment is as trapped as a fast one. (Before, a mover was trapped when it turned twice
+    within 100 steps, so a mover of speed 0.27 shuttling on 1.5 cells, turning every 5.5 time
+    units, was not, and held the only passage of its scene for good; the default ``steps``
+    finds both turning points of a segment of ``TRAP_LENGTH`` at speeds down to 0.15.)
 
     Args:
       movers: the movers (``(M,)``-leading arrays).
       grid: ``(H, W)`` bool, True = blocked.
       dt: the simulation's time step (the turning points depend on it by up to one step).
-      steps: steps simulated (static).
+      steps: steps simulated (static); default :data:`TRAP_STEPS`.
+      max_length: the longest segment (cells) that counts as trapped; default
+        :data:`TRAP_LENGTH`; ``float("inf")``: any mover that reverses twice within
+        ``steps``.
 
     Returns:
       ``(ends, trapped)``: ``(M, 2, 2)`` the two ends of each mover's segment (where it has
       been within the steps; both at its position for a mover that did not move) and ``(M,)``
-      bool, the live constant-velocity movers that reversed at least twice.
+      bool, the live constant-velocity movers that reversed at least twice, on a segment of
+      at most ``max_length``.
 
     Examples:
       >>> import numpy as np
@@ -226,6 +238,8 @@ def trapped(movers: Movers, grid, *, dt: float = 0.1, steps: int = TRAP_STEPS):
       >>> bool(hit[0]), [round(float(x), 2) for x in ends[0, :, 0]]  # between the walls
       (True, [1.4, 3.6])
     """
+    steps = TRAP_STEPS if steps is None else steps
+    max_length = TRAP_LENGTH if max_length is None else max_length
     grid = jnp.asarray(grid, bool)
     h, w = grid.shape[-2:]
     padded = clearance.pad_blocked(grid)
@@ -253,7 +267,7 @@ def trapped(movers: Movers, grid, *, dt: float = 0.1, steps: int = TRAP_STEPS):
     (_, _, lo, hi, flips), _ = jax.lax.scan(
         body, (pos0, vel0, zero, zero, jnp.zeros((m,), jnp.int32)), None, length=int(steps))
     ends = jnp.stack([pos0 + lo[:, None] * u, pos0 + hi[:, None] * u], 1)
-    return ends, cv & (speed > 0) & (flips >= 2)
+    return ends, cv & (speed > 0) & (flips >= 2) & (hi - lo <= max_length)
 
 
 def segment_cells(ends, radius, shape):

@@ -803,9 +803,23 @@ def _trapped_scene(scene: Scene, dt):
     mv = scene.movers
     ends, trapped = movers.trapped(mv, scene.grid, dt=dt)
     cells = movers.segment_cells(ends, mv.radius, (h, w)) & trapped[:, None, None]
-    grid = scene.grid | jnp.any(cells, 0)
-    use = jnp.any(trapped) & _route_left(scene, grid)
-    new = scene.with_grid(grid)._replace(movers=mv._replace(mask=mv.mask & ~trapped))
+
+    # Mover by mover: each one's cells are blocked if a route remains with them and those
+    # blocked before (all or none, a mover that held the only way kept the others from being
+    # planned round as well).
+    def add(j, carry):
+        def block(carry):
+            grid, done = carry
+            more = grid | cells[j]
+            ok = _route_left(scene, more)
+            return jnp.where(ok, more, grid), done.at[j].set(ok)
+
+        return jax.lax.cond(trapped[j], block, lambda c: c, carry)
+
+    grid, done = jax.lax.fori_loop(0, mv.pos.shape[0], add,
+                                   (scene.grid, jnp.zeros(trapped.shape, bool)))
+    use = jnp.any(done)
+    new = scene.with_grid(grid)._replace(movers=mv._replace(mask=mv.mask & ~done))
     return jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), new, scene), use
 
 
@@ -856,8 +870,9 @@ def block_trapped(scenes: Scene, *, dt: float = 0.1) -> Scene:
     the two turning points (:func:`jaxabc.movers.trapped`). Such a mover in a passage holds
     the passage for good, so waiting for it is in vain. Here the cells its disc sweeps
     (:func:`jaxabc.movers.segment_cells`) are blocked, and it leaves the scene's movers (its
-    slot masked out), so a plan goes round it. A scene is left as it is when this would
-    block its start or goal (within the margin) or leave no route between them. Only the plan
+    slot masked out), so a plan goes round it. The movers are taken one after another, and a
+    mover is left as it is when blocking its cells (with those blocked before) would block the
+    start or goal (within the margin) or leave no route between them. Only the plan
     changes: execute it in the scene itself (:func:`jaxabc.simulate`).
 
     :func:`solve`, :func:`solve_batch` and :func:`size_config` call this for concrete scenes

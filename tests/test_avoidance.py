@@ -553,3 +553,77 @@ def test_simulate_batch_matches_simulate_and_independent_checks():
         avoidance.simulate_batch(scene, path, jax.random.key(0))
     with pytest.raises(ValueError, match="^slots"):
         avoidance.simulate_batch(scene, path, keys, slots=0)
+
+
+# --- trapped movers: predicted as they shuttle; known movers weigh more when nothing is safe ---
+
+
+def test_shuttle_prediction_follows_the_simulated_motion():
+    """A trapped mover's predicted centres (a triangle wave between its segment's ends) against
+    its motion stepped by jaxabc.movers.advance, from several places and headings."""
+    from jaxabc import clearance
+    from jaxabc import movers as mov
+
+    g = np.ones((3, 5), bool)
+    g[1, 1:4] = False  # a closed channel, x in [1, 4]: the mover shuttles on x in [1.4, 3.6]
+    padded = clearance.pad_blocked(jnp.asarray(g))
+    tau = np.linspace(0.0, 6.0, 61).astype(np.float32)  # the motion's own steps, dt = 0.1
+    for x0, vx in ((2.0, 0.5), (3.0, -0.5), (1.5, -0.3), (3.3, 0.3)):
+        mv = Movers.constant_velocity([[x0, 1.5]], [[vx, 0.0]], radius=0.4)
+        ends, hit = mov.trapped(mv, g)
+        assert bool(hit[0])
+        shuttle = jnp.where(hit[:, None, None], ends, jnp.nan)
+        x, y, on = avoidance._shuttle_centres(mv.pos, mv.vel, shuttle, jnp.asarray(tau))
+        assert bool(on[0])
+        pos, vel, got = mv.pos, mv.vel, [np.asarray(mv.pos[0])]
+        for _ in range(len(tau) - 1):
+            pos, vel = mov.advance(pos, vel, mv, jax.random.key(0), DT, padded, 3, 5)
+            got.append(np.asarray(pos[0]))
+        got = np.array(got)
+        # advance holds the mover for one step where it turns: one step of lag per turn so far
+        turns = np.cumsum(np.r_[0, np.abs(np.diff(np.sign(np.diff(got[:, 0], prepend=x0)))) > 0])
+        tol = abs(vx) * DT * (turns + 1) + 1e-4
+        assert np.all(np.abs(np.asarray(x[:, 0]) - got[:, 0]) <= tol), (x0, vx)
+        np.testing.assert_allclose(np.asarray(y[:, 0]), 1.5, atol=1e-6)
+    # A mover that is not trapped (NaN ends) is left to the straight-line prediction.
+    mv = Movers.constant_velocity([[2.0, 1.5]], [[0.5, 0.0]], radius=0.4)
+    _, _, on = avoidance._shuttle_centres(mv.pos, mv.vel, jnp.full((1, 2, 2), jnp.nan),
+                                          jnp.asarray(tau))
+    assert not bool(on[0])
+
+
+def _cornered(params):
+    """The vehicle on the straight track y = 0 at x = 0, stopped: a mover that stands still
+    (constant velocity 0) 0.12 ahead, a random walker 0.06 behind, within ``buffer``: no
+    action keeps it."""
+    m = jnp.array([[0.42, 0.0], [-0.36, 0.0]], jnp.float32)
+    vm = jnp.zeros((2, 2), jnp.float32)
+    radius = jnp.array([0.3, 0.3], jnp.float32)
+    walk = jnp.array([False, True])
+    speed = jnp.array([0.0, 0.4], jnp.float32)
+    veh = avoidance.Vehicle(jnp.zeros(2), jnp.array([1.0, 0.0]), jnp.float32(1.0),
+                            jnp.float32(0.0), jnp.float32(0.0), jnp.float32(0.0),
+                            jnp.float32(1.0))
+    mv = avoidance.MoverView(m, vm, radius, jnp.ones(2, bool), walk, speed)
+    obs = avoidance.Observation(veh, mv, jnp.asarray(False), jnp.asarray(False),
+                                jnp.asarray(0, jnp.int32))
+    return obs
+
+
+def test_when_nothing_is_safe_the_known_mover_is_kept_clear(monkeypatch):
+    params = AvoidParams()
+
+    def track(sig, off):
+        return sig, off
+
+    obs = _cornered(params)
+    sep = np.asarray(avoidance.separations(track, obs.vehicle, obs.movers, params))
+    assert np.all(sep < params.buffer)  # nothing is safe from the walker's worst case
+    still_only = obs.movers._replace(live=jnp.array([True, False]))
+    sep_still = np.asarray(avoidance.separations(track, obs.vehicle, still_only, params))
+    act = avoidance.choose(obs, track, params)
+    assert sep_still[int(act.index)] >= params.buffer  # it does not run into the still mover
+    # Without the weight on the known mover, the largest worst case over both runs into it.
+    monkeypatch.setattr(avoidance, "W_CERTAIN", 0.0)
+    act0 = avoidance.choose(obs, track, params)
+    assert sep_still[int(act0.index)] < params.buffer

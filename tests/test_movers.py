@@ -425,13 +425,32 @@ def test_trapped_shuttle_ends_at_the_walls():
     r, v, dt = 0.4, 0.5, 0.1
     mv = Movers.constant_velocity([[3.0, 1.5], [2.0, 1.5]], [[v, 0.0], [0.0, 0.0]], radius=r)
     mv = mv.concat(Movers.random_walk([[4.0, 1.5]], radius=0.3, step=0.5)).pad(4)
-    ends, hit = movers.trapped(mv, g, dt=dt, steps=200)  # 2 turns take ~140 steps
+    # The segment (4.2 cells) is longer than TRAP_LENGTH: trapped only without the bound.
+    ends, hit = movers.trapped(mv, g, dt=dt, steps=200, max_length=np.inf)  # 2 turns: ~140
     assert np.asarray(hit).tolist() == [True, False, False, False]  # not: still, walker, pad
-    assert not bool(movers.trapped(mv, g, dt=dt, steps=100)[1][0])  # one turn so far
+    assert not bool(movers.trapped(mv, g, dt=dt, steps=100, max_length=np.inf)[1][0])  # 1 turn
+    assert movers.TRAP_LENGTH < 4.2
+    assert not bool(movers.trapped(mv, g, dt=dt)[1][0])
     xs = sorted(np.asarray(ends[0, :, 0]).tolist())
     assert abs(xs[0] - (1 + r)) <= v * dt + 1e-5 and abs(xs[1] - (6 - r)) <= v * dt + 1e-5
     np.testing.assert_allclose(np.asarray(ends[0, :, 1]), 1.5, atol=1e-6)
     np.testing.assert_allclose(np.asarray(ends[1]), [[2.0, 1.5], [2.0, 1.5]], atol=1e-6)
+
+
+def test_a_slow_mover_on_a_short_segment_is_trapped():
+    # A channel x in [1, 3]: the mover's disc turns it at 1 + r and 3 - r, a segment of 1.2
+    # cells. At speed 0.1 it turns after 6 time units and again 12 later, past the first 100
+    # steps (the old test). Trapped by its segment's length, whatever its speed.
+    g = np.ones((3, 5), bool)
+    g[1, 1:3] = False
+    r, v = 0.4, 0.1
+    mv = Movers.constant_velocity([[2.0, 1.5]], [[v, 0.0]], radius=r)
+    ends, hit = movers.trapped(mv, g)
+    assert bool(hit[0])
+    xs = sorted(np.asarray(ends[0, :, 0]).tolist())
+    assert abs(xs[0] - (1 + r)) <= v * 0.1 + 1e-5 and abs(xs[1] - (3 - r)) <= v * 0.1 + 1e-5
+    assert not bool(movers.trapped(mv, g, steps=100, max_length=np.inf)[1][0])  # the old test
+    assert not bool(movers.trapped(mv, g, max_length=1.0)[1][0])  # longer than that bound
 
 
 def test_a_mover_that_turns_once_is_not_trapped():

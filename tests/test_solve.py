@@ -805,6 +805,30 @@ def test_block_trapped_blocks_the_held_gap_only():
         jaxabc.Config(block_trapped="yes")
 
 
+def test_block_trapped_takes_the_movers_one_by_one():
+    # A trapped mover in each gap: blocking both leaves no route, so the first is blocked
+    # and the second, which then holds the only way, is kept (before, neither was blocked).
+    sc = _held_gap_scene()
+    two = jaxabc.Movers.constant_velocity([[4.5, 7.5], [4.5, 0.5]], [[0.0, 0.3], [0.0, 0.3]],
+                                          radius=0.4)
+    sc = sc._replace(movers=two)
+    bt = jaxabc.block_trapped(sc)
+    changed = np.argwhere(np.asarray(bt.grid) != np.asarray(sc.grid)).tolist()
+    assert changed == [[0, 4]]  # the top gap only
+    assert np.asarray(bt.movers.mask).tolist() == [False, True]
+    # An independent check that a route is left: BFS over the free cells (4-connected).
+    free = ~np.asarray(bt.grid)
+    seen, todo = {(0, 0)}, [(0, 0)]
+    while todo:
+        r, c = todo.pop()
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            q = (r + dr, c + dc)
+            if 0 <= q[0] < 8 and 0 <= q[1] < 8 and free[q] and q not in seen:
+                seen.add(q)
+                todo.append(q)
+    assert (0, 7) in seen
+
+
 def test_solve_goes_round_a_trapped_mover(small_cfg, key):
     sc = _held_gap_scene()
     r = jaxabc.solve(sc, key=key, config=small_cfg)
