@@ -212,8 +212,8 @@ def trapped(movers: Movers, grid, *, dt: float = 0.1, steps: int | None = None,
     The test is the segment's length, not how soon the mover turns: a slow mover on a short
     segment is as trapped as a fast one. (Before, a mover was trapped when it turned twice
     within 100 steps, so a mover of speed 0.27 shuttling on 1.5 cells, turning every 5.5 time
-    units, was not, and held the only passage of its scene for good; the default ``steps``
-    finds both turning points of a segment of ``TRAP_LENGTH`` at speeds down to 0.15.)
+    units, was not, and held the passage the plan went through; the default ``steps`` finds
+    both turning points of a segment of ``TRAP_LENGTH`` at speeds down to 0.15.)
 
     Args:
       movers: the movers (``(M,)``-leading arrays).
