@@ -858,14 +858,15 @@ class Env(NamedTuple):
 def make_env(scene, path, *, dt: float = 0.1, params: AvoidParams | None = None) -> Env:
     """The :class:`Env` of a scene and a path (validated: see :func:`simulate`)."""
     params = AvoidParams() if params is None else params
-    return _env(scene, _check(scene, path, dt, 1, params), dt, params)
+    return _env(scene, _check(scene, path, dt, 1, params), dt, params,
+                shuttles(scene, dt=dt))
 
 
-def _env(scene, path, dt, params, shuttle: bool = True) -> Env:
+def _env(scene, path, dt, params, shuttle) -> Env:
+    """``shuttle``: :func:`shuttles` of the scene, or ``None`` (no mover predicted shuttling)."""
     return Env(corridor(scene, path, params), scene.movers, clearance.pad_blocked(scene.grid),
                scene.current, scene.usv_speed, scene.margin, float(dt),
-               tuple(int(s) for s in scene.grid.shape[-2:]), params,
-               shuttles(scene, dt=dt) if shuttle else None)
+               tuple(int(s) for s in scene.grid.shape[-2:]), params, shuttle)
 
 
 def shuttles(scene, *, dt: float = 0.1):
@@ -1314,8 +1315,8 @@ def _grouped_rules(obs: Observation, busy, env: Env, group: int) -> Action:
     return acts
 
 
-@functools.partial(jax.jit, static_argnames=("dt", "params", "shuttle"))
-def _pool_reset(scene, path, keys, obs, st, fresh, *, dt, params, shuttle=True):
+@functools.partial(jax.jit, static_argnames=("dt", "params"))
+def _pool_reset(scene, path, keys, obs, st, fresh, shuttle, *, dt, params):
     env = _env(scene, path, dt, params, shuttle)
     o2, s2 = jax.vmap(lambda k: reset(k, scene, env))(keys)
 
@@ -1325,10 +1326,9 @@ def _pool_reset(scene, path, keys, obs, st, fresh, *, dt, params, shuttle=True):
     return (jax.tree_util.tree_map(pick, o2, obs), jax.tree_util.tree_map(pick, s2, st))
 
 
-@functools.partial(jax.jit, static_argnames=("dt", "params", "rules", "chunk", "group",
-                                             "shuttle"))
-def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, low, *, dt, params, rules, chunk,
-                group, shuttle=True):
+@functools.partial(jax.jit, static_argnames=("dt", "params", "rules", "chunk", "group"))
+def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, low, shuttle, *, dt, params, rules,
+                chunk, group):
     """``chunk`` steps of the pool; ``low`` carries each slot's smallest separation and
     clearance so far over the rows of its rollout (what :func:`summarize` takes the minimum
     of: separations up to arrival, clearances of every row)."""
@@ -1360,12 +1360,11 @@ def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, low, *, dt, params, ru
     return obs, st, low, jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), frames)
 
 
-@functools.partial(jax.jit, static_argnames=("dt", "params", "shuttle"))
-def _pool_finish(scene, path, arrived, last, clear_low, n_run, steps, *, dt, params,
-                 shuttle=True):
+@functools.partial(jax.jit, static_argnames=("dt", "params"))
+def _pool_finish(scene, path, arrived, last, clear_low, n_run, steps, *, dt, params):
     """``reached`` and ``min_clearance`` of the pool's rollouts (as :func:`summarize` has
     them: the rows from ``n_run`` on hold the path's end)."""
-    env = _env(scene, path, dt, params, shuttle)
+    env = _env(scene, path, dt, params, None)
     end = env.corridor.path[-1]
     last = jnp.where((n_run < steps)[:, None], end, last)
     at_goal = jnp.sqrt(jnp.sum((last - scene.goal) ** 2, -1)) <= GOAL_TOLERANCE
@@ -1451,10 +1450,12 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
     t0 = np.zeros(s, np.int64)
     pending = 0
     first = split[:, 0]
-    # Without a trapped mover the programs are built without the shuttling prediction (the
-    # same result; it costs about a tenth of the rollouts' time where it is computed).
-    shuttle = bool(np.any(np.isfinite(np.asarray(shuttles(scene, dt=dt)))))
-    kw = dict(dt=float(dt), params=params, shuttle=shuttle)
+    # The trapped movers' segments, found once for the whole pool; without a trapped mover
+    # the programs are built without the shuttling prediction (the same result; it costs
+    # about a tenth of the rollouts' time where it is computed).
+    shuttle = shuttles(scene, dt=dt)
+    shuttle = shuttle if bool(np.any(np.isfinite(np.asarray(shuttle)))) else None
+    kw = dict(dt=float(dt), params=params)
     o0, s0 = jax.vmap(lambda k: reset(k, scene, _env(scene, path, dt, params, shuttle)))(
         jnp.repeat(first[:1], s))
     obs, st = o0, s0
@@ -1474,13 +1475,15 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
                 ids[free], t0[free] = new, 0
                 pending += free.size
                 kk = first[np.maximum(ids, 0)]
-                obs, st = _pool_reset(scene, path, kk, obs, st, jnp.asarray(fresh), **kw)
+                obs, st = _pool_reset(scene, path, kk, obs, st, jnp.asarray(fresh), shuttle,
+                                      **kw)
                 low = tuple(jnp.where(jnp.asarray(fresh), jnp.inf, a) for a in low)
             busy = ids >= 0
             if not busy.any():
                 break
             obs, st, low, fr = _pool_chunk(scene, path, step_keys, jnp.asarray(ids),
-                                           jnp.asarray(t0), obs, st, low, rules=bool(rules),
+                                           jnp.asarray(t0), obs, st, low, shuttle,
+                                           rules=bool(rules),
                                            chunk=chunk, group=group, **kw)
             fr = jax.tree_util.tree_map(np.asarray, fr)
             b = np.nonzero(busy)[0]
