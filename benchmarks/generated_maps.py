@@ -26,9 +26,12 @@ and one key per scene. Every path is checked independently of the library with
 ``tests/reference.py``: exact clearance against the margin, length against the octile optimum
 (a NumPy Dijkstra) and against the exact any-angle optimum (a visibility graph that ignores
 the margin, so a path that keeps the margin is a little longer than it; skipped for the maps
-named in ``--no-any-angle``). ``sizing`` is the ``size_config`` call (seed routes and
-line-of-sight anchors) that ``solve_batch`` runs before the solve, timed on its own after
-compilation; its share is of the whole ``solve_batch``.
+named in ``--no-any-angle``) and against the any-angle optimum among the blocked cells grown
+by the margin as squares ("any-angle, margin": a route keeping the margin exists at that
+length, so the ratio leaves out what the margin itself costs on routes with many corners;
+the disc-shaped margin the planner keeps allows slightly shorter routes). ``sizing`` is the
+``size_config`` call (seed routes and line-of-sight anchors) that ``solve_batch`` runs before
+the solve, timed on its own after compilation; its share is of the whole ``solve_batch``.
 """
 
 from __future__ import annotations
@@ -209,6 +212,7 @@ def scenarios(rng, grid, n):
 
 HEADER = ["map", "free cells", "scenes", "flagged feasible", "clearance >= margin (ref.)",
           "median length / octile opt.", "median / any-angle", "max / any-angle",
+          "median / any-angle, margin",
           "min clearance (ref.)", "K", "compile s", "ms / scene", "sizing ms / scene",
           "sizing share", "peak RSS GiB"]
 
@@ -235,17 +239,23 @@ def run(name, args, cfg):
     octile = np.array([o for _, _, o in scen])
     t0 = time.perf_counter()
     if name in args.no_any_angle:
-        aa = np.full(n, np.nan)
+        aa = am = np.full(n, np.nan)
     else:
         aa = np.array([ref.any_angle_shortest(grid, s, g) for s, g, _ in scen])
+        # With the blocked cells grown by the margin as squares (not discs): a route that
+        # keeps the margin exists at this length, so the margin's own cost is left out.
+        am = np.array([ref.any_angle_shortest(grid, s, g, eps=args.margin,
+                                              push=args.margin * 1.001) for s, g, _ in scen])
     t_ref = time.perf_counter() - t0
     ra = (length / aa)[good] if good.any() else np.array([np.nan])
     ro = (length / octile)[good] if good.any() else np.array([np.nan])
+    rm = (length / am)[good] if good.any() else np.array([np.nan])
     row = [f"{name} ({shape[0]}x{shape[1]})", int((~grid).sum()), n,
            f"{int(np.sum(res.feasible))} ({100 * np.mean(res.feasible):.0f} %)",
            f"{int(ok.sum())} ({100 * ok.mean():.0f} %)", f"{np.median(ro):.3f}",
            "-" if np.isnan(ra).all() else f"{np.median(ra):.3f}",
-           "-" if np.isnan(ra).all() else f"{np.max(ra):.3f}", f"{clear.min():.3f}",
+           "-" if np.isnan(ra).all() else f"{np.max(ra):.3f}",
+           "-" if np.isnan(rm).all() else f"{np.median(rm):.3f}", f"{clear.min():.3f}",
            sized.waypoints, f"{max(first - t, 0):.1f}", f"{1000 * t / n:.1f}",
            f"{1000 * t_size / n:.1f}", f"{100 * t_size / t:.0f} %", f"{rss:.2f}"]
     print(" | ".join(str(c) for c in row), f"(references {t_ref:.0f} s)", file=sys.stderr,
@@ -281,7 +291,10 @@ def main(argv=None):
             f"config: jaxabc.Config() (waypoints auto), margin {args.margin}, seed "
             f"{args.seed}, {args.n} scenarios per map in one solve_batch; compile s = first "
             f"call minus the median of {args.repeats}; peak RSS is the process's, "
-            "cumulative\n\n" + _util.table(HEADER, rows) + "\n")
+            "cumulative; any-angle: the exact shortest route ignoring the margin; any-angle, "
+            "margin: the same among the blocked cells grown by the margin as squares (a route "
+            "that keeps the margin exists at that length)\n\n"
+            + _util.table(HEADER, rows) + "\n")
     if args.fig:
         import matplotlib
 

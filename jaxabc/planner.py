@@ -429,6 +429,12 @@ class Result(NamedTuple):
 
 # Candidate polygons that get the (exact, comparatively costly) clearance certification.
 CERTIFY = 4
+# Blends x + a (x_polish - x) of the polished polygon with the first other candidate x that
+# is certified clear, tried in this order when the polished one is not (on long maze routes
+# it missed the margin by a few thousandths of a cell at one corner in half the scenes, and
+# the colony's polygon, 2-3 % longer, was taken). Tuned on benchmarks/generated_maps.py
+# maze-128 with seed 3.
+POLISH_BLENDS = (0.97, 0.9, 0.75, 0.5)
 
 
 def _active_movers(scene: Scene, p: Params):
@@ -606,22 +612,41 @@ def _clear_and_sailable(poly, scene: Scene, padded, extra: int, max_crab, still=
     return _certified(clear, scene.margin) & sail
 
 
-def _first_certified(polys, order, scene: Scene, padded, extra: int, max_crab, still=False):
-    """Index of the first of ``polys[order]`` that certifies, or -1 when none does."""
-    n = polys.shape[0]
+def _first_certified(cand, order, scene: Scene, padded, extra: int, max_crab, still=False,
+                     blends=()):
+    """The first of ``cand[order]`` (sources, ``(N, 2 K)``) whose polygon certifies, and then,
+    with ``blends`` (``cand[0]`` is the polished source, first in ``order``): when that is
+    not the polished one, the first blend ``x + a (cand[0] - x)`` of it, over ``a`` in
+    ``blends``, that certifies too (one loop, so one certification to compile).
+
+    Returns:
+      ``(found, blend)``: the index into ``cand`` (-1 when none certifies) and the index into
+      ``blends`` (-1 when no blend was taken).
+    """
+    n, k = order.shape[0], cand.shape[-1] // 2
+    nb = len(blends)
+    a = jnp.asarray(blends or (0.0,), cand.dtype)
 
     def cond(c):
-        i, found = c
-        return (found < 0) & (i < n)
+        i, found, b, blend = c
+        more = (found < 0) & (i < n)
+        return more | ((found > 0) & (b < nb) & (blend < 0)) if nb else more
 
     def body(c):
-        i, found = c
-        j = order[i]
-        ok = _clear_and_sailable(polys[j], scene, padded, extra, max_crab, still)
-        return i + 1, jnp.where(ok, j, found)
+        i, found, b, blend = c
+        mixing = found >= 0  # a candidate other than the polished one was found: its blends
+        j = order[jnp.minimum(i, n - 1)]
+        base = cand[jnp.maximum(found, 0)]
+        x = jnp.where(mixing, base + a[jnp.minimum(b, nb - 1) if nb else 0] * (cand[0] - base),
+                      cand[j])
+        ok = _clear_and_sailable(polygon(x.reshape(k, 2), scene), scene, padded, extra,
+                                 max_crab, still)
+        return (i + jnp.where(mixing, 0, 1), jnp.where(~mixing & ok, j, found),
+                b + jnp.where(mixing, 1, 0), jnp.where(mixing & ok, b, blend))
 
-    _, found = jax.lax.while_loop(cond, body, (jnp.asarray(0), jnp.asarray(-1, order.dtype)))
-    return found
+    none = jnp.asarray(-1, order.dtype)
+    c = jax.lax.while_loop(cond, body, (jnp.asarray(0), none, jnp.asarray(0), none))
+    return c[1], c[3]
 
 
 def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
@@ -666,14 +691,22 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     extra = certify_points(scene.shape)
     # Candidates in order of preference (the polished one first, then by cost): the first
     # that certifies is the pick. Certifying them one at a time, stopping at the first clear
-    # one, usually certifies one or two polygons instead of all of them.
+    # one, usually certifies one or two polygons instead of all of them. When the polished
+    # one is not clear but another is, a blend of the two is tried (POLISH_BLENDS): the
+    # polish often ends a few thousandths of a cell inside the margin at one corner of a
+    # long route, and a blend keeps most of what it gained.
     first = jnp.arange(costs.shape[0]) == 0
     order = jnp.argsort(jnp.where(first, -jnp.inf, costs) if cfg.polish else costs)
-    pick = _first_certified(polys, order, scene, padded, extra, p.max_crab, still)
+    pick, blend = _first_certified(cand, order, scene, padded, extra, p.max_crab, still,
+                                   blends=POLISH_BLENDS if cfg.polish else ())
     pick = jnp.where(pick < 0, jnp.argmin(costs), pick)
     poly = polys[pick]
-
     cost = costs[pick]
+    if cfg.polish and POLISH_BLENDS:
+        a = jnp.asarray(POLISH_BLENDS, cand.dtype)[jnp.maximum(blend, 0)]
+        bx = cand[pick] + a * (cand[0] - cand[pick])
+        poly = jnp.where(blend >= 0, polygon(bx.reshape(k, 2), scene), poly)
+        cost = jnp.where(blend >= 0, colony.clean(objective.full(bx[None])[0][0]), cost)
     path, _ = smooth.safe_smooth(
         poly, padded, h, w, scene.margin, cfg.smooth, spread=p.smooth_spread,
         rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)

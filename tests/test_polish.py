@@ -82,3 +82,34 @@ def test_polish_config_is_validated():
         jaxabc.Config(polish_samples=0)
     # The rate is a traced number: changing it does not change the compiled structure.
     assert jaxabc.Config(polish=5, polish_rate=0.1).structure == jaxabc.Config(polish=5).structure
+
+
+def _serpentine():
+    """40x40, four two-cell walls with the gap at alternate ends: a winding route on which
+    the default polish ends just inside the margin (clearance 0.097 against 0.1)."""
+    g = np.zeros((40, 40), bool)
+    for i, c in enumerate((8, 16, 24, 32)):
+        if i % 2 == 0:
+            g[6:, c:c + 2] = True
+        else:
+            g[:34, c:c + 2] = True
+    return jaxabc.Scene.from_grid(g, (2.5, 2.5), (37.5, 37.5), margin=0.1)
+
+
+def test_a_polished_polygon_just_inside_the_margin_is_blended_with_a_clear_one(monkeypatch):
+    scene = _serpentine()
+    key = jax.random.key(0)
+    grid = np.asarray(scene.grid)
+    lengths = {}
+    for name, blends in (("none", ()), ("default", jaxabc.planner.POLISH_BLENDS)):
+        monkeypatch.setattr(jaxabc.planner, "POLISH_BLENDS", blends)
+        jax.clear_caches()  # POLISH_BLENDS is read when solve is traced
+        res = jaxabc.solve(scene, key=key)
+        assert bool(res.feasible)
+        # Clear of the margin, checked independently of the library.
+        assert ref.polyline_clearance(grid, np.asarray(res.path, float)) >= 0.1 - 1e-5
+        np.testing.assert_array_equal(res.path[-1], scene.goal)
+        lengths[name] = float(res.length)
+    jax.clear_caches()
+    # Without the blends the colony's polygon is taken, about a cell longer.
+    assert lengths["default"] < lengths["none"] - 0.5, lengths

@@ -754,11 +754,27 @@ def test_candidates_are_certified_in_order_until_the_first_clear_one(tiny_scene)
     assert clear == [False, True, True, False]  # the reference's verdicts
     padded = clearance.pad_blocked(tiny_scene.grid)
     extra = planner.certify_points(tiny_scene.shape)
+    src = jnp.asarray(polys[:, 1:-1].reshape(4, 4))  # the sources: interior waypoints
     first = jax.jit(lambda o: planner._first_certified(
-        jnp.asarray(polys), o, tiny_scene, padded, extra, jnp.float32(math.pi / 3)))
+        src, o, tiny_scene, padded, extra, jnp.float32(math.pi / 3)))
     for order in ([0, 3, 2, 1], [3, 1, 2, 0], [0, 3]):
         want = next((j for j in order if clear[j]), -1)
-        assert int(first(jnp.asarray(order))) == want
+        found, blend = first(jnp.asarray(order))
+        assert int(found) == want and int(blend) == -1
+    # With blends, candidate 0 is the polished one: it is not clear, candidate 1 is, and
+    # then the first of the blends x1 + a (x0 - x1) that is clear is taken.
+    blends = (0.9, 0.6, 0.3, 0.1)
+    mixed = [polys[1] + a * (polys[0] - polys[1]) for a in blends]
+    mixed_clear = [ref.polyline_clearance(tiny_grid(), m.astype(float)) >= 0.1 for m in mixed]
+    assert not all(mixed_clear) and any(mixed_clear)
+    found, blend = planner._first_certified(src, jnp.asarray([0, 1, 2, 3]), tiny_scene, padded,
+                                            extra, jnp.float32(math.pi / 3), blends=blends)
+    assert int(found) == 1 and int(blend) == mixed_clear.index(True)
+    # The polished candidate clear: no blend.
+    found, blend = planner._first_certified(src[jnp.asarray([1, 0, 2, 3])],
+                                            jnp.asarray([0, 1, 2, 3]), tiny_scene, padded,
+                                            extra, jnp.float32(math.pi / 3), blends=blends)
+    assert int(found) == 0 and int(blend) == -1
 
 
 # --- planning around trapped movers ---------------------------------------------------------
