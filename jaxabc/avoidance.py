@@ -594,6 +594,20 @@ def near_mask(obs: Observation, params: AvoidParams):
     return obs.movers.live & (d < params.safe_distance)
 
 
+def _rule_live(mv: MoverView, p, params: AvoidParams):
+    """The movers the paper's rule (:func:`decide`) reasons about, for a vehicle at ``p``: the
+    live ones, less the trapped movers (``mv.shuttle``) more than ``stop_distance`` beyond
+    their radius. The rule's conflict point and times assume a mover that keeps its
+    velocity; for one that turns back every few steps on a short segment it kept saying
+    "stop" for ever although going on was predicted safe (tuning seed 689 at density 0.28:
+    88 % of rollouts timed out). Closer than that the rule counts them again: ignored there
+    too, the vehicle ran into one on tuning seed 122. The prediction always counts them."""
+    if mv.shuttle is None:
+        return mv.live
+    far = jnp.sqrt(jnp.sum((mv.pos - p) ** 2, -1)) - mv.radius > params.stop_distance
+    return mv.live & ~(jnp.isfinite(mv.shuttle[:, 0, 0]) & far)
+
+
 def choose(obs: Observation, track, params: AvoidParams) -> Action:
     """The paper's rule, checked against the predicted closest approach.
 
@@ -605,8 +619,8 @@ def choose(obs: Observation, track, params: AvoidParams) -> Action:
     largest predicted separation. The code of the action taken is what the rollout records.
     """
     veh, mv = obs.vehicle, obs.movers
-    rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius, mv.live,
-                        obs.room_left, obs.room_right, params)
+    rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius,
+                        _rule_live(mv, veh.p, params), obs.room_left, obs.room_right, params)
     near = near_mask(obs, params)
     sep, sep_cv = _split_separations(track, veh, mv._replace(live=near), params)
     codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
@@ -638,8 +652,8 @@ def rule_check(obs: Observation, track, params: AvoidParams):
       otherwise :func:`choose` has to weigh every candidate action.
     """
     veh, mv = obs.vehicle, obs.movers
-    rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius, mv.live,
-                        obs.room_left, obs.room_right, params)
+    rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius,
+                        _rule_live(mv, veh.p, params), obs.room_left, obs.room_right, params)
     side = jnp.where(rule == ASIDE, side, 0.0)
     codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
     # The one candidate action with the rule's code, default speed factor and side.

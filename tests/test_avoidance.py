@@ -627,3 +627,47 @@ def test_when_nothing_is_safe_the_known_mover_is_kept_clear(monkeypatch):
     monkeypatch.setattr(avoidance, "W_CERTAIN", 0.0)
     act0 = avoidance.choose(obs, track, params)
     assert sep_still[int(act0.index)] < params.buffer
+
+
+def test_the_paper_rule_leaves_trapped_movers_to_the_prediction():
+    params = AvoidParams()
+
+    def track(sig, off):
+        return sig, off
+
+    # The vehicle on the track y = 0 at x = 0 at full speed; a constant-velocity mover 1.4
+    # ahead comes head-on.
+    veh = avoidance.Vehicle(jnp.zeros(2), jnp.array([1.0, 0.0]), jnp.float32(1.0),
+                            jnp.float32(1.0), jnp.float32(0.0), jnp.float32(0.0),
+                            jnp.float32(1.0))
+    mv = avoidance.MoverView(jnp.array([[1.4, 0.0]]), jnp.array([[-0.3, 0.0]]),
+                             jnp.array([0.3]), jnp.ones(1, bool), jnp.zeros(1, bool),
+                             jnp.zeros(1))
+    obs = avoidance.Observation(veh, mv, jnp.asarray(False), jnp.asarray(False),
+                                jnp.asarray(0, jnp.int32))
+    rule, _ = avoidance.decide(veh.p, veh.e, veh.s_nom, mv.pos, mv.vel, mv.radius, mv.live,
+                               obs.room_left, obs.room_right, params)
+    assert int(rule) != avoidance.KEEP  # the paper's rule reacts to the mover
+    act, _ = avoidance.rule_check(obs, track, params)
+    assert int(act.rule) == int(rule)
+    # The same mover known to shuttle between x = 1.2 and 1.6 (trapped): the rule no longer
+    # reasons about it (its conflict point assumes a mover that keeps its velocity), and
+    # going on is predicted safe (it turns back before the vehicle could reach it).
+    trapped = obs._replace(movers=mv._replace(shuttle=jnp.array([[[1.2, 0.0], [1.6, 0.0]]])))
+    act, ok = avoidance.rule_check(trapped, track, params)
+    assert int(act.rule) == avoidance.KEEP and bool(ok)
+    assert int(avoidance.choose(trapped, track, params).rule) == avoidance.KEEP
+    # Within stop_distance the rule reasons about it again (there its stop and back-off kept
+    # vehicles clear of trapped movers on the tuning scenes), and the prediction counts it
+    # throughout: going on is not safe, and what is taken is.
+    near = trapped._replace(movers=trapped.movers._replace(
+        pos=jnp.array([[0.75, 0.0]]), shuttle=jnp.array([[[0.65, 0.0], [1.05, 0.0]]])))
+    nv = near.movers
+    assert 0.75 - 0.3 < params.stop_distance
+    rule_near, _ = avoidance.decide(veh.p, veh.e, veh.s_nom, nv.pos, nv.vel, nv.radius,
+                                    nv.live, near.room_left, near.room_right, params)
+    act, ok = avoidance.rule_check(near, track, params)
+    assert int(act.rule) == int(rule_near) != avoidance.KEEP
+    sep = np.asarray(avoidance.separations(track, veh, nv, params))
+    chosen = avoidance.choose(near, track, params)
+    assert sep[0] < params.buffer <= sep[int(chosen.index)]
