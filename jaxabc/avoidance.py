@@ -472,6 +472,12 @@ def _lead_min(x):
     return functools.reduce(jnp.minimum, [x[i] for i in range(x.shape[0])])
 
 
+def _shuttling(ends):
+    """``(M,)`` bool: the movers that :class:`MoverView`'s ``shuttle`` ends (``(M, 2, 2)``,
+    NaN for the others) mark as trapped."""
+    return jnp.all(jnp.isfinite(ends), (1, 2))
+
+
 def _shuttle_centres(m, vm, ends, tau):
     """Where trapped movers are at times ``tau`` (``(n,)``, from now) as they shuttle between
     the ends of their segments (``ends (M, 2, 2)``, NaN for movers that are not trapped) at
@@ -483,7 +489,7 @@ def _shuttle_centres(m, vm, ends, tau):
       ``(x, y, trapped)``: ``(n, M)`` each, and ``(M,)`` bool.
     """
     a, b = ends[:, 0], ends[:, 1]
-    on = jnp.all(jnp.isfinite(ends), (1, 2))
+    on = _shuttling(ends)
     a = jnp.where(on[:, None], a, m)
     b = jnp.where(on[:, None], b, m)
     seg = b - a
@@ -605,7 +611,7 @@ def _rule_live(mv: MoverView, p, params: AvoidParams):
     if mv.shuttle is None:
         return mv.live
     far = jnp.sqrt(jnp.sum((mv.pos - p) ** 2, -1)) - mv.radius > params.stop_distance
-    return mv.live & ~(jnp.isfinite(mv.shuttle[:, 0, 0]) & far)
+    return mv.live & ~(_shuttling(mv.shuttle) & far)
 
 
 def choose(obs: Observation, track, params: AvoidParams) -> Action:

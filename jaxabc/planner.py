@@ -829,6 +829,28 @@ def _route_left(scene: Scene, grid):
     return jnp.all(ends_ok) & jnp.isfinite(d[start_rc])
 
 
+def _block_one_by_one(scene: Scene, wanted, cells_of):
+    """Blocks, mover after mover ``j`` where ``wanted[j]``, the cells ``cells_of(j)``
+    (``(H, W)`` bool, computed only for those movers) where a route is left with them and
+    the cells blocked before (:func:`_route_left`).
+
+    Returns:
+      ``(grid, blocked)``: the grid, and ``(M,)`` bool, the movers whose cells it took.
+    """
+
+    def add(j, carry):
+        def block(carry):
+            grid, done = carry
+            more = grid | cells_of(j)
+            ok = _route_left(scene, more)
+            return jnp.where(ok, more, grid), done.at[j].set(ok)
+
+        return jax.lax.cond(wanted[j], block, lambda c: c, carry)
+
+    return jax.lax.fori_loop(0, wanted.shape[0], add,
+                             (scene.grid, jnp.zeros(wanted.shape, bool)))
+
+
 def _trapped_scene(scene: Scene, dt):
     """``(scene with its trapped movers' cells blocked, whether that leaves a route)`` for one
     scene (jitted below)."""
@@ -837,20 +859,9 @@ def _trapped_scene(scene: Scene, dt):
     ends, trapped = movers.trapped(mv, scene.grid, dt=dt)
     cells = movers.segment_cells(ends, mv.radius, (h, w)) & trapped[:, None, None]
 
-    # Mover by mover: each one's cells are blocked if a route remains with them and those
-    # blocked before (all or none, a mover that held the only way kept the others from being
+    # Mover by mover (all or none, a mover that held the only way kept the others from being
     # planned round as well).
-    def add(j, carry):
-        def block(carry):
-            grid, done = carry
-            more = grid | cells[j]
-            ok = _route_left(scene, more)
-            return jnp.where(ok, more, grid), done.at[j].set(ok)
-
-        return jax.lax.cond(trapped[j], block, lambda c: c, carry)
-
-    grid, done = jax.lax.fori_loop(0, mv.pos.shape[0], add,
-                                   (scene.grid, jnp.zeros(trapped.shape, bool)))
+    grid, done = _block_one_by_one(scene, trapped, lambda j: cells[j])
     use = jnp.any(done)
     new = scene.with_grid(grid)._replace(movers=mv._replace(mask=mv.mask & ~done))
     return jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), new, scene), use
@@ -970,15 +981,11 @@ def _corridor_scene(scene: Scene, buffer):
     mv = scene.movers
     holds, narrow = _holds_corridor(scene, buffer)
 
-    def add(j, grid):
-        def block(grid):
-            seed = jnp.zeros((h, w), bool).at[gridsearch.cell_of(mv.pos[j], h, w)].set(True)
-            more = grid | (gridsearch.flood_fill(seed, narrow) & ~scene.grid)
-            return jnp.where(_route_left(scene, more), more, grid)
+    def cells_of(j):  # the corridor the walker is in, or at the mouth of
+        seed = jnp.zeros((h, w), bool).at[gridsearch.cell_of(mv.pos[j], h, w)].set(True)
+        return gridsearch.flood_fill(seed, narrow) & ~scene.grid
 
-        return jax.lax.cond(holds[j], block, lambda g: g, grid)
-
-    grid = jax.lax.fori_loop(0, mv.pos.shape[0], add, scene.grid)
+    grid, _ = _block_one_by_one(scene, holds, cells_of)
     use = jnp.any(grid != scene.grid)
     new = scene.with_grid(grid)
     return jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), new, scene), use
