@@ -47,6 +47,11 @@ possible). The paper's rules use only the times to the conflict point,
 which cannot see a mover that is already on the vehicle's line, a bend of the path ahead, or a
 random walker that turns; the check covers all three.
 
+**Patience.** A vehicle that has made no progress along its path for ``patience`` while only
+trapped movers (whose motion is known) are near stops listening to the paper's rule about them
+and accepts ``patient_buffer`` instead of ``buffer``: a mover shuttling in the only passage
+otherwise held it up for ever.
+
 **Corridor.** Stepping aside never leaves the static margin: for each arc length along the
 path the largest clear offset to either side is tabulated once per path, and the vehicle's
 lateral offset is kept inside it (where it narrows faster than the vehicle can move back to its
@@ -103,6 +108,11 @@ class AvoidParams(NamedTuple):
     compass: bool = True  # with worst_case: a walker moves along the four compass directions,
     #                       so where it can be is a square turned 45 degrees (|dx| + |dy| <=
     #                       speed * t), not the disc of radius speed * t (False)
+    patience: float = 3.0  # after this long without progress along the path (PROGRESS), with
+    #                        only trapped movers near, the paper's rule no longer sees them:
+    #                        the prediction alone decides how to pass them (inf: never) ...
+    patient_buffer: float = 0.02  # ... keeping this much instead of buffer (their motion is
+    #                               known: jaxabc.movers.trapped)
 
 
 class Rollout(NamedTuple):
@@ -583,6 +593,9 @@ class Observation(NamedTuple):
     room_left: jax.Array  # () bool, stepping aside fully to the left keeps the static margin
     room_right: jax.Array  # () bool, same to the right
     prev: jax.Array  # () int32 index into _actions of the previous step's action
+    # () time since the vehicle last got PROGRESS further along the path than ever before
+    # (None: not tracked, as if it had just made progress)
+    waited: jax.Array | None = None
 
 
 class Action(NamedTuple):
@@ -600,17 +613,41 @@ def near_mask(obs: Observation, params: AvoidParams):
     return obs.movers.live & (d < params.safe_distance)
 
 
-def _rule_live(mv: MoverView, p, params: AvoidParams):
+def _patient(mv: MoverView, p, params: AvoidParams, waited):
+    """``()`` bool: the vehicle at ``p`` has ``waited`` (time without progress along the path,
+    :class:`Observation`) longer than ``patience``, and every live mover within
+    ``safe_distance`` is trapped (``mv.shuttle``: its motion is known). False when ``waited``
+    or ``mv.shuttle`` is None."""
+    if waited is None or mv.shuttle is None:
+        return jnp.asarray(False)
+    d = jnp.sqrt(jnp.sum((mv.pos - p) ** 2, -1))
+    others = mv.live & ~_shuttling(mv.shuttle) & (d < params.safe_distance)
+    return (waited > params.patience) & ~jnp.any(others)
+
+
+def _buffer(obs: Observation, params: AvoidParams):
+    """The predicted separation that counts as safe at this step: ``buffer``, or
+    ``patient_buffer`` once the vehicle is patient (:func:`_patient`)."""
+    patient = _patient(obs.movers, obs.vehicle.p, params, obs.waited)
+    return jnp.where(patient, params.patient_buffer, params.buffer)
+
+
+def _rule_live(mv: MoverView, p, params: AvoidParams, waited=None):
     """The movers the paper's rule (:func:`decide`) reasons about, for a vehicle at ``p``: the
     live ones, less the trapped movers (``mv.shuttle``) more than ``stop_distance`` beyond
-    their radius. The rule's conflict point and times assume a mover that keeps its
+    their radius, and less every trapped mover once the vehicle is patient
+    (:func:`_patient`). The rule's conflict point and times assume a mover that keeps its
     velocity; for one that turns back every few steps on a short segment it kept saying
     "stop" for ever although going on was predicted safe (tuning seed 689 at density 0.28:
     88 % of rollouts timed out). Closer than that the rule counts them again: ignored there
-    too, the vehicle ran into one on tuning seed 122. The prediction always counts them."""
+    too, the vehicle ran into one on tuning seed 122 (approaching it at speed). But a vehicle
+    that made no progress for a while was held up by the rule beside a trapped mover in a
+    passage, backing off and stopping as it shuttled, while the prediction found a safe way
+    past (tuning seed 1268: 94 % of rollouts timed out). The prediction always counts them."""
     if mv.shuttle is None:
         return mv.live
     far = jnp.sqrt(jnp.sum((mv.pos - p) ** 2, -1)) - mv.radius > params.stop_distance
+    far = far | _patient(mv, p, params, waited)
     return mv.live & ~(_shuttling(mv.shuttle) & far)
 
 
@@ -623,24 +660,28 @@ def choose(obs: Observation, track, params: AvoidParams) -> Action:
     broken towards more separation, staying on the track, and the previous step's action, so
     the vehicle sticks to a manoeuvre instead of dithering); if none does, the one with the
     largest predicted separation. The code of the action taken is what the rollout records.
+    A patient vehicle (:func:`_patient`) counts ``patient_buffer`` instead of ``buffer``, and
+    its rule does not see the trapped movers (:func:`_rule_live`).
     """
     veh, mv = obs.vehicle, obs.movers
     rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius,
-                        _rule_live(mv, veh.p, params), obs.room_left, obs.room_right, params)
+                        _rule_live(mv, veh.p, params, obs.waited), obs.room_left,
+                        obs.room_right, params)
     near = near_mask(obs, params)
     sep, sep_cv = _split_separations(track, veh, mv._replace(live=near), params)
     codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
     default_k = _action_factor(codes, params)
     match = (codes == rule) & (ks == default_k) & (sides == jnp.where(rule == ASIDE, side, 0.0))
     rule_idx = jnp.argmax(jnp.where(match, sep, -jnp.inf))
-    safe = sep >= params.buffer
+    buffer = _buffer(obs, params)
+    safe = sep >= buffer
     is_prev = jnp.arange(codes.shape[0]) == obs.prev
     score = jnp.where(
         safe,
-        SAFE_BONUS + ks + W_MARGIN * jnp.minimum(sep - params.buffer, MARGIN_CAP)
+        SAFE_BONUS + ks + W_MARGIN * jnp.minimum(sep - buffer, MARGIN_CAP)
         - W_SIDE * jnp.abs(sides) + W_STICK * is_prev,
         sep + W_STICK_UNSAFE * is_prev
-        + W_CERTAIN * jnp.minimum(sep_cv - params.buffer, 0.0))
+        + W_CERTAIN * jnp.minimum(sep_cv - buffer, 0.0))
     best = jnp.argmax(score)
     ok = safe[rule_idx]
     return Action(jnp.where(ok, rule, codes[best]).astype(jnp.int32),
@@ -659,7 +700,8 @@ def rule_check(obs: Observation, track, params: AvoidParams):
     """
     veh, mv = obs.vehicle, obs.movers
     rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius,
-                        _rule_live(mv, veh.p, params), obs.room_left, obs.room_right, params)
+                        _rule_live(mv, veh.p, params, obs.waited), obs.room_left,
+                        obs.room_right, params)
     side = jnp.where(rule == ASIDE, side, 0.0)
     codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
     # The one candidate action with the rule's code, default speed factor and side.
@@ -669,7 +711,7 @@ def rule_check(obs: Observation, track, params: AvoidParams):
     dtype = veh.s_nom.dtype
     act = Action(rule.astype(jnp.int32), _action_factor(rule, params).astype(dtype),
                  side.astype(dtype), idx)
-    return act, sep >= params.buffer
+    return act, sep >= _buffer(obs, params)
 
 
 def checked_choose(obs: Observation, track, params: AvoidParams) -> Action:
@@ -712,6 +754,7 @@ ARRIVE_SIGMA = 1e-4  # arrived: this close to the path's end along it ...
 ARRIVE_OFFSET = 1e-3  # ... and this close to the track
 SQUEEZE_TOL = 1e-6  # lateral move beyond one step's aside_speed * dt that counts as squeezed
 ROOM_FULL_TOL = 1e-3  # room to step aside counts as full within this of aside_offset
+PROGRESS = 0.25  # cells along the path beyond the last mark that count as progress (patience)
 _CHUNK = CHUNK  # old name
 
 
@@ -925,6 +968,8 @@ class EnvState(NamedTuple):
     t: jax.Array  # () time
     arrived: jax.Array  # () time of arrival or inf
     prev: jax.Array  # () int32 index of the last candidate action taken
+    mark: jax.Array  # () the arc length of the last progress (PROGRESS beyond the one before)
+    since: jax.Array  # () the time of that progress
 
 
 _State = EnvState  # old name
@@ -951,7 +996,7 @@ def observe(state: EnvState, env: Env) -> Observation:
     return Observation(Vehicle(p, e, s_nom, state.k, state.sigma, state.offset, env.v0),
                        MoverView(state.pos, state.vel, mv.radius, mv.mask, mv.walk, mv.speed,
                                  env.shuttle),
-                       left >= full, right >= full, state.prev)
+                       left >= full, right >= full, state.prev, state.t - state.since)
 
 
 def _ground_speed(p, e, env: Env, factor):
@@ -985,7 +1030,7 @@ def reset(key, scene, env: Env) -> tuple[Observation, EnvState]:
                             env.padded, *env.shape)
     st = EnvState(jnp.asarray(0.0, dtype), jnp.asarray(0.0, dtype), jnp.asarray(1.0, dtype),
                   pos, vel, jnp.asarray(0.0, dtype), jnp.asarray(jnp.inf, dtype),
-                  jnp.asarray(0, jnp.int32))
+                  jnp.asarray(0, jnp.int32), jnp.asarray(0.0, dtype), jnp.asarray(0.0, dtype))
     return observe(st, env), st
 
 
@@ -1043,8 +1088,10 @@ def step(key, state: EnvState, action: Action, env: Env):
     over = jnp.isfinite(arrived_t)
     pos = jnp.where(over, st.pos, pos)
     vel = jnp.where(over, st.vel, vel)
+    gain = sigma_new > st.mark + PROGRESS
     new = EnvState(sigma_new, off_new, k_new, pos, vel, t_new, arrived_t,
-                   action.index.astype(jnp.int32))
+                   action.index.astype(jnp.int32), jnp.where(gain, sigma_new, st.mark),
+                   jnp.where(gain, t_new, st.since))
     # The mission is over once the vehicle has arrived: everything stays as it was.
     new = jax.tree_util.tree_map(lambda a, b: jnp.where(arrived, a, b), st, new)
     frame = Frame(q, st.pos, jnp.where(arrived, KEEP, rule).astype(jnp.int32),
@@ -1173,6 +1220,10 @@ def _check(scene, path, dt, steps, params):
                          f"{params.samples}, horizon={params.horizon}")
     if not params.fast_factor > 1.0:
         raise ValueError(f"params: fast_factor must be > 1, got {params.fast_factor}")
+    if not params.patience >= 0 or not params.patient_buffer >= 0:
+        raise ValueError(f"params: need patience >= 0 (inf: never patient) and patient_buffer "
+                         f">= 0, got patience={params.patience}, "
+                         f"patient_buffer={params.patient_buffer}")
     path = path.path if hasattr(path, "path") else path
     if not hasattr(path, "shape"):
         path = np.asarray(path, np.float32)

@@ -467,8 +467,10 @@ def test_simulate_rejects_bad_settings():
     for steps in (2.5, 2.0, -3, True, "10", np.float32(3)):
         with pytest.raises(ValueError, match="^steps"):
             avoidance.simulate(scene, path, key=key, steps=steps)
-    with pytest.raises(ValueError, match="^params"):
-        avoidance.simulate(scene, path, key=key, params=AvoidParams(fast_factor=1.0))
+    for bad in (AvoidParams(fast_factor=1.0), AvoidParams(patience=-1.0),
+                AvoidParams(patience=math.nan), AvoidParams(patient_buffer=-0.1)):
+        with pytest.raises(ValueError, match="^params"):
+            avoidance.simulate(scene, path, key=key, params=bad)
 
 
 def test_simulate_rejects_paths_that_miss_start_or_goal():
@@ -671,3 +673,61 @@ def test_the_paper_rule_leaves_trapped_movers_to_the_prediction():
     sep = np.asarray(avoidance.separations(track, veh, nv, params))
     chosen = avoidance.choose(near, track, params)
     assert sep[0] < params.buffer <= sep[int(chosen.index)]
+    # A vehicle that has waited for longer than patience without progress, with only trapped
+    # movers near: there too the rule no longer sees the trapped mover (it would keep going,
+    # which is not safe even by patient_buffer), and the prediction picks an action that
+    # keeps patient_buffer, making at least as much progress as the one that keeps buffer.
+    # Waited less, the rule reacts as before.
+    for waited, rule_seen in ((params.patience - 0.1, int(rule_near)),
+                              (params.patience + 0.1, avoidance.KEEP)):
+        act, ok = avoidance.rule_check(near._replace(waited=jnp.float32(waited)), track, params)
+        assert int(act.rule) == rule_seen
+    patient = near._replace(waited=jnp.float32(params.patience + 0.1))
+    act, ok = avoidance.rule_check(patient, track, params)
+    assert sep[0] < params.patient_buffer and not bool(ok)
+    got = avoidance.choose(patient, track, params)
+    ks = avoidance._actions(params)[1]
+    assert sep[int(got.index)] >= params.patient_buffer
+    assert ks[int(got.index)] >= ks[int(chosen.index)]
+    # Patience needs every mover near to be trapped: a random walker within safe_distance
+    # ends it, one beyond does not.
+    for walker_x, want in ((-1.5, False), (-2.5, True)):
+        both = jax.tree_util.tree_map(
+            lambda a, b: jnp.concatenate([a, b]), nv,
+            avoidance.MoverView(jnp.array([[walker_x, 0.0]]), jnp.zeros((1, 2)),
+                                jnp.array([0.3]), jnp.ones(1, bool), jnp.ones(1, bool),
+                                jnp.array([0.3]), jnp.full((1, 2, 2), jnp.nan)))
+        assert bool(avoidance._patient(both, veh.p, params, patient.waited)) is want
+    assert not bool(avoidance._patient(nv, veh.p, params,
+                                       jnp.float32(params.patience - 0.1)))
+
+
+def test_waited_counts_the_time_since_the_last_progress_along_the_path():
+    scene = _open_scene(goal=(10.0, 10.0))
+    path = jnp.array([[2.0, 10.0], [10.0, 10.0]])
+    env = avoidance.make_env(scene, path, dt=DT)
+    obs, st = avoidance.reset(jax.random.key(0), scene, env)
+    assert float(obs.waited) == 0.0
+    keys = jax.random.split(jax.random.key(1), 80)
+
+    def act(code, k):
+        return avoidance.Action(jnp.int32(code), jnp.float32(k), jnp.float32(0.0), jnp.int32(0))
+
+    seen = []
+    # 20 steps stopping (from full speed: about 0.25 cells of progress first), 20 backing
+    # off, then 40 at nominal speed (0.1 cells a step).
+    plan = [act(STOP, 0.0)] * 20 + [act(BACK, -1.0)] * 20 + [act(KEEP, 1.0)] * 40
+    for i, a in enumerate(plan):
+        obs, st, _ = avoidance.step(keys[i], st, a, env)
+        seen.append((float(st.sigma), float(st.t), float(obs.waited)))
+    sig, t, waited = (np.array(c) for c in zip(*seen, strict=True))
+    # Independently: the time since the arc length last exceeded the previous mark by
+    # PROGRESS (marks start at 0).
+    mark, since, want = 0.0, 0.0, []
+    for s_i, t_i in zip(sig, t, strict=True):
+        if s_i > mark + avoidance.PROGRESS:
+            mark, since = s_i, t_i
+        want.append(t_i - since)
+    np.testing.assert_allclose(waited, want, atol=1e-5)
+    assert waited.max() > 3.0  # it grew while stopped and backing off ...
+    assert waited[-1] < 0.35  # ... and is small again once the vehicle gets on
