@@ -625,21 +625,14 @@ def _patient(mv: MoverView, p, params: AvoidParams, waited):
     return (waited > params.patience) & ~jnp.any(others)
 
 
-def _buffer(obs: Observation, params: AvoidParams):
-    """The predicted separation that counts as safe at this step: ``buffer``, or
-    ``patient_buffer`` once the vehicle is patient (:func:`_patient`)."""
-    patient = _patient(obs.movers, obs.vehicle.p, params, obs.waited)
-    return jnp.where(patient, params.patient_buffer, params.buffer)
-
-
-def _rule_live(mv: MoverView, p, params: AvoidParams, waited=None):
+def _rule_live(mv: MoverView, p, params: AvoidParams, patient=False):
     """The movers the paper's rule (:func:`decide`) reasons about, for a vehicle at ``p``: the
     live ones, less the trapped movers (``mv.shuttle``) more than ``stop_distance`` beyond
-    their radius, and less every trapped mover once the vehicle is patient
-    (:func:`_patient`). The rule's conflict point and times assume a mover that keeps its
-    velocity; for one that turns back every few steps on a short segment it kept saying
-    "stop" for ever although going on was predicted safe (tuning seed 689 at density 0.28:
-    88 % of rollouts timed out). Closer than that the rule counts them again: ignored there
+    their radius, and less every trapped mover when ``patient`` (:func:`_patient`). The
+    rule's conflict point and times assume a mover that keeps its velocity; for one that
+    turns back every few steps on a short segment it kept saying "stop" for ever although
+    going on was predicted safe (tuning seed 689 at density 0.28: 88 % of rollouts timed
+    out). Closer than that the rule counts them again: ignored there
     too, the vehicle ran into one on tuning seed 122 (approaching it at speed). But a vehicle
     that made no progress for a while was held up by the rule beside a trapped mover in a
     passage, backing off and stopping as it shuttled, while the prediction found a safe way
@@ -647,8 +640,23 @@ def _rule_live(mv: MoverView, p, params: AvoidParams, waited=None):
     if mv.shuttle is None:
         return mv.live
     far = jnp.sqrt(jnp.sum((mv.pos - p) ** 2, -1)) - mv.radius > params.stop_distance
-    far = far | _patient(mv, p, params, waited)
-    return mv.live & ~(_shuttling(mv.shuttle) & far)
+    return mv.live & ~(_shuttling(mv.shuttle) & (far | patient))
+
+
+def _paper_rule(obs: Observation, params: AvoidParams):
+    """The paper's rule (:func:`decide`) for an observation, seeing the movers of
+    :func:`_rule_live`, and the predicted separation that counts as safe at this step:
+    ``buffer``, or ``patient_buffer`` when the vehicle is patient (:func:`_patient`).
+
+    Returns:
+      ``(rule, side, buffer)``.
+    """
+    veh, mv = obs.vehicle, obs.movers
+    patient = _patient(mv, veh.p, params, obs.waited)
+    rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius,
+                        _rule_live(mv, veh.p, params, patient), obs.room_left,
+                        obs.room_right, params)
+    return rule, side, jnp.where(patient, params.patient_buffer, params.buffer)
 
 
 def choose(obs: Observation, track, params: AvoidParams) -> Action:
@@ -664,16 +672,13 @@ def choose(obs: Observation, track, params: AvoidParams) -> Action:
     its rule does not see the trapped movers (:func:`_rule_live`).
     """
     veh, mv = obs.vehicle, obs.movers
-    rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius,
-                        _rule_live(mv, veh.p, params, obs.waited), obs.room_left,
-                        obs.room_right, params)
+    rule, side, buffer = _paper_rule(obs, params)
     near = near_mask(obs, params)
     sep, sep_cv = _split_separations(track, veh, mv._replace(live=near), params)
     codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
     default_k = _action_factor(codes, params)
     match = (codes == rule) & (ks == default_k) & (sides == jnp.where(rule == ASIDE, side, 0.0))
     rule_idx = jnp.argmax(jnp.where(match, sep, -jnp.inf))
-    buffer = _buffer(obs, params)
     safe = sep >= buffer
     is_prev = jnp.arange(codes.shape[0]) == obs.prev
     score = jnp.where(
@@ -699,9 +704,7 @@ def rule_check(obs: Observation, track, params: AvoidParams):
       otherwise :func:`choose` has to weigh every candidate action.
     """
     veh, mv = obs.vehicle, obs.movers
-    rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius,
-                        _rule_live(mv, veh.p, params, obs.waited), obs.room_left,
-                        obs.room_right, params)
+    rule, side, buffer = _paper_rule(obs, params)
     side = jnp.where(rule == ASIDE, side, 0.0)
     codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
     # The one candidate action with the rule's code, default speed factor and side.
@@ -711,7 +714,7 @@ def rule_check(obs: Observation, track, params: AvoidParams):
     dtype = veh.s_nom.dtype
     act = Action(rule.astype(jnp.int32), _action_factor(rule, params).astype(dtype),
                  side.astype(dtype), idx)
-    return act, sep >= _buffer(obs, params)
+    return act, sep >= buffer
 
 
 def checked_choose(obs: Observation, track, params: AvoidParams) -> Action:
