@@ -55,6 +55,8 @@ def sections(quick: bool, peers_python: str | None):
          else ["--n-large", "16", "--skip", "16"]),
         ("memory", "Resident memory: 64 scenes of 256x256 in one solve_batch", "memory.py",
          ["--maps", "city-256", "--batch", "8"] if q else []),
+        ("batch_sizes", "Batches of different sizes: compilations reused", "batch_sizes.py",
+         ["--side", "20", "--sizes", "3,4", "--repeats", "1"] if q else []),
         ("generated_maps", "Generated maps nothing was tuned on: rooms, mazes, caves, cities "
          "up to 512x512", "generated_maps.py",
          ["--maps", "rooms-64,maze-64", "--n", "4", "--repeats", "1"] if q

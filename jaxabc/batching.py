@@ -9,6 +9,10 @@ solve) over a batch of any size:
   one chunk. Inputs are copied to the host
   once; each chunk's result is fetched to the host before the next-but-one chunk is started,
   so resident memory grows with the results, not with the intermediate arrays.
+* **Few call sizes.** A batch (or a thread's share of it) smaller than ``chunk`` runs padded
+  to the next call size of :func:`call_size` (1, 2, 3, 4, 6, 8, 12, 16, 24, ...: fewer than
+  half as many again as asked for), so batches of nearby sizes share one compilation
+  instead of compiling again for every size.
 * **Devices.** Each chunk is placed on a ``Mesh`` of the local devices with
   ``NamedSharding(mesh, P("batch"))`` (chunks are padded to a multiple of the device count)
   and the function runs under ``shard_map``: every device solves its own slice of the chunk,
@@ -103,6 +107,25 @@ def chunk_layout(total: int, chunk: int, num_devices: int = 1) -> tuple[int, int
     return -(-total // size), size
 
 
+def call_size(n: int) -> int:
+    """The call size that a batch (or a thread's share) of ``n < chunk`` elements is padded
+    to: the smallest of 1, 2, 3, 4, 6, 8, 12, 16, 24, ... (``2^k`` and ``3 * 2^k``) that is at
+    least ``n``.
+
+    Examples:
+      >>> [call_size(n) for n in (1, 2, 3, 5, 7, 9, 13, 17, 100, 129)]
+      [1, 2, 3, 6, 8, 12, 16, 24, 128, 192]
+    """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n: expected an integer >= 1, got {n!r}")
+    s = 1
+    while s < n:
+        if s >= 2 and 3 * s // 2 >= n:
+            return 3 * s // 2
+        s *= 2
+    return s
+
+
 def is_traced(tree) -> bool:
     """Whether any leaf of ``tree`` is a JAX tracer (the call runs under ``jit``/``vmap``)."""
     return any(isinstance(a, jax.core.Tracer) for a in jax.tree_util.tree_leaves(tree))
@@ -183,7 +206,8 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
         devices), such as the planner's :class:`jaxabc.Params`.
       static: hashable extra arguments of ``fn`` (a :class:`jaxabc.Config`, flags).
       chunk: elements per compiled call, across all devices; default
-        ``CHUNK_PER_DEVICE`` per device.
+        ``CHUNK_PER_DEVICE`` per device. A smaller batch (or thread's share) runs as one call
+        padded to :func:`call_size` (per device), so nearby batch sizes share a compilation.
       devices: see :func:`local_mesh`; with more than one, each chunk is split across them.
       progress: show a progress bar over the elements (needs tqdm).
       desc: the bar's label.
@@ -191,7 +215,8 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
         thread, with chunks of at most ``ceil(B / threads)`` elements (so that a batch of
         one chunk is split too). XLA on the CPU runs one call of the planner's programs on
         about one core, and calls from different threads side by side, so this uses the
-        other cores. Ignored with more than one device or under ``jit``.
+        other cores (a share padded to :func:`call_size` may leave a thread idle). Ignored
+        with more than one device or under ``jit``.
 
     Returns:
       ``fn``'s output tree for the whole batch, leading axis ``B``. Under an outer ``jit``
@@ -221,10 +246,14 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
     if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
         raise ValueError(f"threads: expected an integer >= 1, got {threads!r}")
     chunk = CHUNK_PER_DEVICE * nd if chunk is None else chunk
+    cap = chunk
     threads = 1 if nd > 1 else min(threads, total)
     if threads > 1:  # at least as many chunks as threads
         chunk = min(chunk, -(-total // threads)) if isinstance(chunk, int) else chunk
     n, size = chunk_layout(total, chunk, nd)
+    if size < cap:  # less than a full chunk: padded to a call size shared by nearby sizes
+        size = min(call_size(size // nd) * nd, -(-cap // nd) * nd)
+        n = -(-total // size)
     run = _compiled(fn, tuple(static), mesh if nd > 1 else None, len(shared))
     sharding = NamedSharding(mesh, P(AXIS)) if nd > 1 else None
 
@@ -262,12 +291,12 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
 
             def fetch(i):
                 # Sliced on the device and left there: with host (NumPy) slices the calls
-                # from different threads did not overlap.
+                # from different threads did not overlap. One compiled gather for the whole
+                # tree (one per batch shape; a gather per leaf compiled once per leaf).
                 idx, real = rows(i)
-                idx = jnp.asarray(idx)
-                part = jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0), batch)
-                out = jax.block_until_ready(run(part, jnp.take(keys, idx, axis=0), *shared))
-                return jax.tree_util.tree_map(lambda a, r=real: a[:r], out), real
+                part, k = _take_rows((batch, keys), jnp.asarray(idx))
+                out = jax.block_until_ready(run(part, k, *shared))
+                return out, real
 
             with ThreadPoolExecutor(threads) as ex:
                 futures = [ex.submit(fetch, i) for i in range(min(threads, n))]
@@ -290,10 +319,26 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
                 del out
                 pending = nxt
     if threads > 1:
-        return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a, 0), *outs)
+        # Trimmed and joined on the host: device slices and concatenations would compile
+        # again for every batch size.
+        return jax.tree_util.tree_map(lambda *a: _join(a, total), *outs)
     if len(outs) == 1:
         return jax.tree_util.tree_map(jnp.asarray, outs[0])
     return jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a, 0)), *outs)
+
+
+def _join(parts, total: int):
+    """The first ``total`` rows of ``parts`` concatenated, joined on the host (typed keys,
+    which NumPy cannot hold, on the device)."""
+    if jax.dtypes.issubdtype(parts[0].dtype, jax.dtypes.prng_key):
+        return jnp.concatenate(parts, 0)[:total]
+    return jnp.asarray(np.concatenate([np.asarray(p) for p in parts], 0)[:total])
+
+
+@jax.jit
+def _take_rows(tree, idx):
+    """Rows ``idx`` of every leaf of ``tree`` (one compiled call for the whole tree)."""
+    return jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0), tree)
 
 
 @functools.lru_cache(maxsize=64)

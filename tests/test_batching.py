@@ -100,6 +100,32 @@ def test_map_batch_keeps_order_under_padding_and_outer_jit():
     np.testing.assert_array_equal(raw["x"], np.arange(7.0) * 10)
 
 
+def test_nearby_batch_sizes_share_one_compilation():
+    # Sizes below a chunk are padded to a call size (1, 2, 3, 4, 6, 8, 12, ...): batches of 5
+    # and 6, and the thread shares of 9 (5) and 11 or 12 (6), all run one compiled size.
+    traced = []
+
+    def f(x, k):
+        traced.append(x.shape[0])  # runs once per trace, that is per compilation
+        return x * 10 + 0 * jax.vmap(jax.random.uniform)(k)
+
+    for total, threads in ((5, 1), (6, 1), (9, 2), (11, 2), (12, 2)):
+        keys = jax.random.split(jax.random.key(1), total)
+        y = batching.map_batch(f, jnp.arange(float(total)), keys, threads=threads)
+        np.testing.assert_array_equal(np.asarray(y), np.arange(float(total)) * 10)
+    assert traced == [6]
+    # A batch the size of a full chunk is not padded beyond it.
+    batching.map_batch(f, jnp.arange(5.0), jax.random.split(jax.random.key(1), 5), chunk=5)
+    assert traced == [6, 5]
+    with pytest.raises(ValueError, match="n"):
+        batching.call_size(0)
+    # Outputs are trimmed and joined on the host, typed keys included.
+    keys = jax.random.split(jax.random.key(2), 9)
+    x, k = batching.map_batch(lambda x, k: (x + 1, k), jnp.arange(9.0), keys, threads=2)
+    np.testing.assert_array_equal(np.asarray(x), np.arange(9.0) + 1)
+    np.testing.assert_array_equal(jax.random.key_data(k), jax.random.key_data(keys))
+
+
 def test_bad_arguments(tiny_scene):
     keys = jax.random.split(jax.random.key(0), 3)
     with pytest.raises(ValueError, match="keys"):
