@@ -1,10 +1,12 @@
 """Batches of different sizes, one after another: how often ``solve_batch`` compiles.
 
     python benchmarks/batch_sizes.py [--side 64] [--sizes 16,17,20,23,24,15,13] [--repeats 3]
+                                     [--auto]
 
 One process solves batches of the given sizes in turn (the first ``n`` scenes of one batch of
 random ``side x side`` scenes, ``jaxabc.scenes.random_batch``, with one config sized for all
-of them by ``jaxabc.size_config``, so that ``K`` stays the same). A batch smaller than a chunk,
+of them by ``jaxabc.size_config``, so that ``K`` stays the same; with ``--auto``, ``Config()``
+as it is, sized by ``solve_batch`` batch by batch). A batch smaller than a chunk,
 or each host thread's share of it, is padded to ``jaxabc.batching.call_size``; a size whose
 call size was already compiled reuses that compilation. For each batch: the first call (with
 any compilation), the median of ``--repeats`` further calls, and their difference. What a new
@@ -35,11 +37,13 @@ def main():
     ap.add_argument("--side", type=int, default=64)
     ap.add_argument("--sizes", default="16,17,20,23,24,15,13")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--auto", action="store_true",
+                    help="pass Config() as it is (waypoints='auto', sized by each solve_batch)")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     key = jax.random.key(0)
     big = jaxabc.scenes.random_batch(key, max(sizes), (args.side, args.side))
-    cfg = jaxabc.size_config(big, jaxabc.Config())
+    cfg = jaxabc.Config() if args.auto else jaxabc.size_config(big, jaxabc.Config())
     threads = batching.default_threads()
     seen, rows = set(), []
     t_all = time.perf_counter()
@@ -57,24 +61,30 @@ def main():
         med = float(np.median(runs))
         share = -(-n // min(threads, n))
         size = batching.call_size(share)
-        new = size not in seen
-        seen.add(size)
-        rows.append([n, share, size, "yes" if new else "no", f"{first:.2f}", f"{1000 * med:.0f}",
-                     f"{1000 * med / n:.1f}", f"{max(first - med, 0.0):.2f}",
+        k = res.waypoints.shape[-2] - 2  # the polygon holds start and goal too
+        new = (size, k) not in seen
+        seen.add((size, k))
+        rows.append([n, k, share, size, "yes" if new else "no", f"{first:.2f}",
+                     f"{1000 * med:.0f}", f"{1000 * med / n:.1f}", f"{max(first - med, 0.0):.2f}",
                      f"{int(np.sum(np.asarray(res.feasible)))} / {n}"])
     wall = time.perf_counter() - t_all
     print(f"machine: {machine()}  ")
     print(f"{args.side}x{args.side} random scenes (jaxabc.scenes.random_batch, key 0), "
-          f"Config() sized once for all (K = {cfg.waypoints}), {threads} host thread(s); "
+          + ("Config() as it is, each batch sized by solve_batch (waypoints='auto')"
+             if args.auto else f"Config() sized once for all (K = {cfg.waypoints})")
+          + f", {threads} host thread(s); "
           f"medians of {args.repeats} calls after the first  ")
     print("")
-    print(table(["batch", "scenes per thread", "call size", "new call size", "first call s",
-                 "median ms", "ms / scene", "first minus median s", "feasible"], rows))
+    print(table(["batch", "K", "scenes per thread", "call size", "new (call size, K)",
+                 "first call s", "median ms", "ms / scene", "first minus median s",
+                 "feasible"], rows))
     print("")
-    print(f"{len(seen)} distinct call size(s) for {len(sizes)} batch sizes (a new call size "
-          f"compiles: see 'first minus median'). All batches together, first calls included: "
-          f"{wall:.1f} s. At a reused call size, what is left of 'first minus median' is "
-          f"the gather of each thread's scenes, compiled once per batch shape.")
+    print(f"{len(seen)} distinct (call size, K) for {len(sizes)} batch sizes (a new one "
+          f"compiles: see 'first minus median'). All batches together, first calls "
+          f"included: {wall:.1f} s. At a reused call size and K, what is left of 'first minus "
+          f"median' is the gather of each thread's scenes"
+          + (" and the sizing's seed search" if args.auto else "")
+          + ", compiled once per batch shape.")
 
 
 if __name__ == "__main__":

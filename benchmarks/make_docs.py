@@ -57,6 +57,9 @@ def sections(quick: bool, peers_python: str | None):
          ["--maps", "city-256", "--batch", "8"] if q else []),
         ("batch_sizes", "Batches of different sizes: compilations reused", "batch_sizes.py",
          ["--side", "20", "--sizes", "3,4", "--repeats", "1"] if q else []),
+        ("batch_sizes_auto", "Batches of different sizes, each sized by solve_batch",
+         "batch_sizes.py", ["--side", "20", "--sizes", "3,4", "--repeats", "1", "--auto"] if q
+         else ["--auto"]),
         ("generated_maps", "Generated maps nothing was tuned on: rooms, mazes, caves, cities "
          "up to 512x512", "generated_maps.py",
          ["--maps", "rooms-64,maze-64", "--n", "4", "--repeats", "1"] if q
