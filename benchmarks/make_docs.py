@@ -135,7 +135,8 @@ def main():
             lines.append(line if line.startswith("|") else line + "  ")
         lines.append("")
         for fig in (a for a in extra if a.endswith(".png")):
-            shown_fig = any(f"figures/{Path(fig).name}" in line for line in out)
+            shown_fig = any(line.lstrip().startswith("![") and f"figures/{Path(fig).name}"
+                            in line for line in out)
             if (ROOT / fig).exists() and not shown_fig:
                 lines += [f"![{Path(fig).stem}](figures/{Path(fig).name})", ""]
         done[title] = lines

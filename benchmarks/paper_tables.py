@@ -17,8 +17,8 @@ Compares ``Config(variant="abc")`` (the traditional colony) and ``Config(variant
 * smoothness of ``result.path``: largest heading change between consecutive segments and total
   absolute turning, in degrees (zero-length segments ignored);
 * moving obstacles: on ``jaxabc.scenes.paper_movers(i)`` (same maps, 3-6 random-walk movers)
-  each variant plans, then ``--rollouts`` seeded rollouts of ``jaxabc.simulate`` execute the
-  path with the avoidance rules and without them; success = reached and never collided; the
+  each variant plans, then ``--rollouts`` seeded rollouts execute the path with the
+  avoidance rules (``jaxabc.simulate_batch``) and without them (``jaxabc.simulate``); success = reached and never collided; the
   arrival-time overhead is against the same path sailed on the map without movers.
 
 The paper's own numbers are printed beside ours, labelled "paper (reported)". The paper's maps
@@ -264,10 +264,8 @@ def main():
     def summary(ro):
         return ro.reached, ro.collided, ro.arrival_time, ro.min_separation
 
-    sims = {
-        rules: jax.jit(lambda sc, p, ks, rules=rules: jax.vmap(
-            lambda k: summary(jaxabc.simulate(sc, p, key=k, rules=rules)))(ks))
-        for rules in (True, False)}
+    blind = jax.jit(lambda sc, p, ks: jax.vmap(
+        lambda k: summary(jaxabc.simulate(sc, p, key=k, rules=False)))(ks))
     nominal_sim = jax.jit(lambda sc, p, k: summary(jaxabc.simulate(sc, p, key=k)))
     rkeys = jax.random.split(jax.random.key(12345), args.rollouts)
 
@@ -284,12 +282,14 @@ def main():
             _, plan_s, r = _util.timed(one, mscene, key0, repeats=max(1, args.repeats // 2))
             evals[v].add(int(r.evaluations))
             path = r.path
-            # Compiled ahead, so that the timed call is the rollouts alone.
-            sim_rules = sims[True].lower(mscene, path, rkeys).compile()
+            # With the rules: simulate_batch (a pool of rollouts in flight, split over the
+            # host threads), timed on a second call, after its compilation.
+            jaxabc.simulate_batch(mscene, path, rkeys)
             t0 = time.perf_counter()
-            reached, collided, arrive, sep = jax.device_get(sim_rules(mscene, path, rkeys))
+            reached, collided, arrive, sep = jax.device_get(
+                summary(jaxabc.simulate_batch(mscene, path, rkeys)))
             sim_s = time.perf_counter() - t0
-            b_reached, b_collided, _, b_sep = jax.device_get(sims[False](mscene, path, rkeys))
+            b_reached, b_collided, _, b_sep = jax.device_get(blind(mscene, path, rkeys))
             t_nom = float(jax.device_get(nominal_sim(still, path, key0))[2])
             ok = reached & ~collided
             b_ok = b_reached & ~b_collided
@@ -322,9 +322,10 @@ def main():
          "that reached the goal. min sep. = smallest vehicle-mover distance minus the mover's "
          "radius over all rollouts (median min sep.: median over rollouts of each rollout's "
          "minimum). Plan time: jaxabc.solve alone on the mover scene, after compilation (iabc "
-         "re-evaluates whole polygons when movers are screened in). Rollouts: the vmapped "
-         "jaxabc.simulate call with the rules, wall time of one run after compilation (each "
-         "rollout stops once its vehicle has arrived; the call ends when the slowest has).")
+         "adds the mover penalty of Eq. 7 along the timed path). Rollouts with the rules: "
+         "jaxabc.simulate_batch, wall time of one call after compilation (a pool of rollouts "
+         "in flight on each host thread, refilled as rollouts arrive); 'no rules': the "
+         "vmapped jaxabc.simulate with rules=False.")
     emit()
 
     ev = {v: sorted(evals[v]) for v in VARIANTS}

@@ -257,10 +257,17 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
     run = _compiled(fn, tuple(static), mesh if nd > 1 else None, len(shared))
     sharding = NamedSharding(mesh, P(AXIS)) if nd > 1 else None
 
-    if n == 1 and size == total and nd == 1:
-        # The common case: one call on the inputs as they are, no host round trip.
+    if n == 1 and nd == 1:
+        # The common case: one call on the inputs as they are, or padded to the call size on
+        # the device; no host round trip.
         with _progress.bar(total, enabled=progress, desc=desc, unit="scene") as bar:
-            out = jax.block_until_ready(run(batch, keys, *shared))
+            if size == total:
+                out = run(batch, keys, *shared)
+            else:
+                idx = jnp.asarray(np.minimum(np.arange(size), total - 1))
+                part, k = _take_rows((batch, keys), idx)
+                out = _head(run(part, k, *shared), total)
+            out = jax.block_until_ready(out)
             bar.update(total)
         return out
 
@@ -339,6 +346,12 @@ def _join(parts, total: int):
 def _take_rows(tree, idx):
     """Rows ``idx`` of every leaf of ``tree`` (one compiled call for the whole tree)."""
     return jax.tree_util.tree_map(lambda a: jnp.take(a, idx, axis=0), tree)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _head(tree, n: int):
+    """The first ``n`` rows of every leaf of ``tree`` (one compiled call for the whole tree)."""
+    return jax.tree_util.tree_map(lambda a: a[:n], tree)
 
 
 @functools.lru_cache(maxsize=64)
