@@ -18,8 +18,9 @@ Compares ``Config(variant="abc")`` (the traditional colony) and ``Config(variant
   absolute turning, in degrees (zero-length segments ignored);
 * moving obstacles: on ``jaxabc.scenes.paper_movers(i)`` (same maps, 3-6 random-walk movers)
   each variant plans, then ``--rollouts`` seeded rollouts execute the path with the
-  avoidance rules (``jaxabc.simulate_batch``) and without them (``jaxabc.simulate``); success = reached and never collided; the
-  arrival-time overhead is against the same path sailed on the map without movers.
+  avoidance rules (``jaxabc.simulate_batch``) and without them (``jaxabc.simulate``);
+  success = reached and never collided; the arrival-time overhead is against the same path
+  sailed on the map without movers.
 
 The paper's own numbers are printed beside ours, labelled "paper (reported)". The paper's maps
 are not published: the built-in scenes are analogues, not the same maps, and the paper's times
