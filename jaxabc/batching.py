@@ -257,6 +257,12 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
     run = _compiled(fn, tuple(static), mesh if nd > 1 else None, len(shared))
     sharding = NamedSharding(mesh, P(AXIS)) if nd > 1 else None
 
+    def rows(i):
+        """Chunk ``i``'s element indices (the last chunk padded with the last element) and
+        how many of them are real."""
+        idx = np.minimum(np.arange(i * size, (i + 1) * size), total - 1)
+        return idx, min(size, total - i * size)
+
     if n == 1 and nd == 1:
         # The common case: one call on the inputs as they are, or padded to the call size on
         # the device; no host round trip.
@@ -264,8 +270,7 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
             if size == total:
                 out = run(batch, keys, *shared)
             else:
-                idx = jnp.asarray(np.minimum(np.arange(size), total - 1))
-                part, k = _take_rows((batch, keys), idx)
+                part, k = _take_rows((batch, keys), jnp.asarray(rows(0)[0]))
                 out = _head(run(part, k, *shared), total)
             out = jax.block_until_ready(out)
             bar.update(total)
@@ -274,12 +279,6 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
     if threads == 1:
         host = jax.tree_util.tree_map(np.asarray, batch)
         kdata, make_keys = _split_keys(keys)
-
-    def rows(i):
-        """Chunk ``i``'s element indices (the last chunk padded with the last element) and
-        how many of them are real."""
-        idx = np.minimum(np.arange(i * size, (i + 1) * size), total - 1)
-        return idx, min(size, total - i * size)
 
     def launch(i):
         idx, real = rows(i)
@@ -321,17 +320,13 @@ def map_batch(fn: Callable, batch, keys, *, shared: tuple = (), static: tuple = 
                 # and transfer overlap the computation.
                 nxt = launch(i + 1) if i + 1 < n else None
                 out, real = pending
-                outs.append(jax.tree_util.tree_map(lambda a, r=real: np.asarray(a)[:r], out))
+                outs.append(jax.tree_util.tree_map(np.asarray, out))
                 bar.update(real)
                 del out
                 pending = nxt
-    if threads > 1:
-        # Trimmed and joined on the host: device slices and concatenations would compile
-        # again for every batch size.
-        return jax.tree_util.tree_map(lambda *a: _join(a, total), *outs)
-    if len(outs) == 1:
-        return jax.tree_util.tree_map(jnp.asarray, outs[0])
-    return jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a, 0)), *outs)
+    # Trimmed and joined on the host (only the last chunk is padded): device slices and
+    # concatenations would compile again for every batch size.
+    return jax.tree_util.tree_map(lambda *a: _join(a, total), *outs)
 
 
 def _join(parts, total: int):
