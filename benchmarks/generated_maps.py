@@ -15,7 +15,9 @@ sizes, from its own seeded generators (NumPy only; nothing here is in the librar
   split by alleys, some left open as squares (like, but not, Berlin_1_256);
 * ``caves-W``: a cellular automaton (45 % fill, 5 rounds of the 4-5 rule), its largest
   open region kept;
-* ``city-512``: a 512x512 city, for the seed search at twice Berlin's size.
+* ``city-512``: a 512x512 city, for the seed search at twice Berlin's size;
+* ``maze-w1-64``, ``maze-w2-64``: the maze with corridors one and two cells wide (like
+  MovingAI's maze-*-1 and maze-*-2), routes with a corner every few cells.
 
 ``--fig`` draws each map with the planned path of its first scenario.
 
@@ -29,7 +31,10 @@ the margin, so a path that keeps the margin is a little longer than it; skipped 
 named in ``--no-any-angle``) and against the any-angle optimum among the blocked cells grown
 by the margin as squares ("any-angle, margin": a route keeping the margin exists at that
 length, so the ratio leaves out what the margin itself costs on routes with many corners;
-the disc-shaped margin the planner keeps allows slightly shorter routes). ``sizing`` is the
+the disc-shaped margin the planner keeps allows slightly shorter routes) and, as "margin's
+least cost", the any-angle optimum among the cells grown as squares by ``margin / sqrt(2)``
+over the one that ignores the margin: those squares fit inside the discs of the margin, so no
+route that keeps the margin is shorter, whatever the planner. ``sizing`` is the
 ``size_config`` call (seed routes and line-of-sight anchors) that ``solve_batch`` runs before
 the solve, timed on its own after compilation; its share is of the whole ``solve_batch``.
 """
@@ -37,6 +42,7 @@ the solve, timed on its own after compilation; its share is of the whole ``solve
 from __future__ import annotations
 
 import argparse
+import functools
 import resource
 import sys
 import time
@@ -84,8 +90,11 @@ def rooms(rng, h, w):
     return g
 
 
-def maze(rng, h, w):
-    width = int(rng.integers(2, 5))  # corridor width; walls one cell
+def maze(rng, h, w, width=None):
+    """A depth-first maze with one-cell walls and a few more walls knocked out; corridors
+    ``width`` cells wide (default: drawn from 2-4)."""
+    if width is None:
+        width = int(rng.integers(2, 5))
     step = width + 1
     nr, nc = (h - 1) // step, (w - 1) // step
     g = np.ones((h, w), bool)
@@ -171,6 +180,10 @@ MAPS = {  # name: (generator, (H, W))
     "city-257x256": (city, (257, 256)),
     "caves-256": (caves, (256, 256)),
     "city-512": (city, (512, 512)),
+    # Narrower corridors than maze-W (like MovingAI's maze-*-1 and maze-*-2): routes of many
+    # corners, where keeping the margin at each costs the most length.
+    "maze-w1-64": (functools.partial(maze, width=1), (64, 64)),
+    "maze-w2-64": (functools.partial(maze, width=2), (64, 64)),
 }
 
 
@@ -212,7 +225,7 @@ def scenarios(rng, grid, n):
 
 HEADER = ["map", "free cells", "scenes", "flagged feasible", "clearance >= margin (ref.)",
           "median length / octile opt.", "median / any-angle", "max / any-angle",
-          "median / any-angle, margin",
+          "median / any-angle, margin", "margin's least cost: median bound / any-angle",
           "min clearance (ref.)", "K", "compile s", "ms / scene", "sizing ms / scene",
           "sizing share", "peak RSS GiB"]
 
@@ -239,13 +252,20 @@ def run(name, args, cfg):
     octile = np.array([o for _, _, o in scen])
     t0 = time.perf_counter()
     if name in args.no_any_angle:
-        aa = am = np.full(n, np.nan)
+        aa = am = lo = np.full(n, np.nan)
     else:
         aa = np.array([ref.any_angle_shortest(grid, s, g) for s, g, _ in scen])
         # With the blocked cells grown by the margin as squares (not discs): a route that
         # keeps the margin exists at this length, so the margin's own cost is left out.
-        am = np.array([ref.any_angle_shortest(grid, s, g, eps=args.margin,
-                                              push=args.margin * 1.001) for s, g, _ in scen])
+        em = max(args.margin, 1e-6)  # margin 0: the reference's own smallest growth
+        am = np.array([ref.any_angle_shortest(grid, s, g, eps=em, push=em * 1.001)
+                       for s, g, _ in scen])
+        # A lower bound on the length of any route keeping the margin: the blocked cells
+        # grown as squares by margin / sqrt(2), which lie inside the cells grown by discs of
+        # the margin (up to the reference's push of the corners, 1e-3 of the growth).
+        e = args.margin / np.sqrt(2)
+        lo = np.array([ref.any_angle_shortest(grid, s, g, eps=max(e, 1e-6),
+                                              push=max(e, 1e-6) * 1.001) for s, g, _ in scen])
     t_ref = time.perf_counter() - t0
     ra = (length / aa)[good] if good.any() else np.array([np.nan])
     ro = (length / octile)[good] if good.any() else np.array([np.nan])
@@ -255,7 +275,8 @@ def run(name, args, cfg):
            f"{int(ok.sum())} ({100 * ok.mean():.0f} %)", f"{np.median(ro):.3f}",
            "-" if np.isnan(ra).all() else f"{np.median(ra):.3f}",
            "-" if np.isnan(ra).all() else f"{np.max(ra):.3f}",
-           "-" if np.isnan(rm).all() else f"{np.median(rm):.3f}", f"{clear.min():.3f}",
+           "-" if np.isnan(rm).all() else f"{np.median(rm):.3f}",
+           "-" if np.isnan(lo).all() else f"{np.median(lo / aa):.3f}", f"{clear.min():.3f}",
            sized.waypoints, f"{max(first - t, 0):.1f}", f"{1000 * t / n:.1f}",
            f"{1000 * t_size / n:.1f}", f"{100 * t_size / t:.0f} %", f"{rss:.2f}"]
     print(" | ".join(str(c) for c in row), f"(references {t_ref:.0f} s)", file=sys.stderr,
@@ -293,7 +314,10 @@ def main(argv=None):
             f"call minus the median of {args.repeats}; peak RSS is the process's, "
             "cumulative; any-angle: the exact shortest route ignoring the margin; any-angle, "
             "margin: the same among the blocked cells grown by the margin as squares (a route "
-            "that keeps the margin exists at that length)\n\n"
+            "that keeps the margin exists at that length); margin's least cost: the same among the "
+            "cells grown as squares by margin / sqrt(2), which fit inside the discs of the "
+            "margin, so no route that keeps the margin is shorter than this bound, whatever "
+            "the planner\n\n"
             + _util.table(HEADER, rows) + "\n")
     if args.fig:
         import matplotlib

@@ -64,6 +64,10 @@ def sections(quick: bool, peers_python: str | None):
          "up to 512x512", "generated_maps.py",
          ["--maps", "rooms-64,maze-64", "--n", "4", "--repeats", "1"] if q
          else ["--no-any-angle", "caves-256,city-512", "--fig", str(FIG / "generated_maps.png")]),
+        ("generated_maps_margin0", "Generated mazes without a margin: what the planner loses "
+         "itself", "generated_maps.py",
+         ["--maps", "maze-w1-64", "--n", "4", "--repeats", "1", "--margin", "0"] if q
+         else ["--maps", "maze-w1-64,maze-w2-64,maze-64,rooms-64", "--margin", "0"]),
         ("movers_speed", "Moving obstacles: 1000 rollouts, before and after", "movers.py",
          ["--only", "speed"] + (["--speed-rollouts", "50"] if q
                                 else ["--envs", "3", "--before-rollouts", "100"])),
