@@ -34,7 +34,8 @@ length, so the ratio leaves out what the margin itself costs on routes with many
 the disc-shaped margin the planner keeps allows slightly shorter routes) and, as "margin's
 least cost", the any-angle optimum among the cells grown as squares by ``margin / sqrt(2)``
 over the one that ignores the margin: those squares fit inside the discs of the margin, so no
-route that keeps the margin is shorter, whatever the planner. ``sizing`` is the
+route that keeps the margin is shorter, whatever the planner (up to the reference's corner
+points, 1.001 times the growth off each cell corner). ``sizing`` is the
 ``size_config`` call (seed routes and line-of-sight anchors) that ``solve_batch`` runs before
 the solve, timed on its own after compilation; its share is of the whole ``solve_batch``.
 """
@@ -317,7 +318,8 @@ def main(argv=None):
             "that keeps the margin exists at that length); margin's least cost: the same among the "
             "cells grown as squares by margin / sqrt(2), which fit inside the discs of the "
             "margin, so no route that keeps the margin is shorter than this bound, whatever "
-            "the planner\n\n"
+            "the planner (up to the reference's corner points, set 1.001 times the growth off "
+            "each cell corner: a few 1e-4 of a cell per corner)\n\n"
             + _util.table(HEADER, rows) + "\n")
     if args.fig:
         import matplotlib
