@@ -256,17 +256,20 @@ def run(name, args, cfg):
         aa = am = lo = np.full(n, np.nan)
     else:
         aa = np.array([ref.any_angle_shortest(grid, s, g) for s, g, _ in scen])
-        # With the blocked cells grown by the margin as squares (not discs): a route that
-        # keeps the margin exists at this length, so the margin's own cost is left out.
-        em = max(args.margin, 1e-6)  # margin 0: the reference's own smallest growth
-        am = np.array([ref.any_angle_shortest(grid, s, g, eps=em, push=em * 1.001)
-                       for s, g, _ in scen])
+
+        def grown(eps):  # the any-angle optimum among the blocked cells grown as squares
+            eps = max(eps, 1e-6)  # margin 0: the reference's own smallest growth
+            return np.array([ref.any_angle_shortest(grid, s, g, eps=eps, push=eps * 1.001)
+                             for s, g, _ in scen])
+
+        # Grown by the margin (not discs): a route that keeps the margin exists at this
+        # length, so the margin's own cost is left out.
+        am = grown(args.margin)
         # A lower bound on the length of any route keeping the margin: the blocked cells
-        # grown as squares by margin / sqrt(2), which lie inside the cells grown by discs of
-        # the margin (up to the reference's push of the corners, 1e-3 of the growth).
-        e = args.margin / np.sqrt(2)
-        lo = np.array([ref.any_angle_shortest(grid, s, g, eps=max(e, 1e-6),
-                                              push=max(e, 1e-6) * 1.001) for s, g, _ in scen])
+        # grown by margin / sqrt(2), which lie inside the cells grown by discs of the margin
+        # (up to the reference's push of the corners, 1e-3 of the growth). At margin 0 both
+        # growths are the reference's smallest, the same computation.
+        lo = am if args.margin == 0 else grown(args.margin / np.sqrt(2))
     t_ref = time.perf_counter() - t0
     ra = (length / aa)[good] if good.any() else np.array([np.nan])
     ro = (length / octile)[good] if good.any() else np.array([np.nan])
