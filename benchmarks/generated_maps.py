@@ -247,7 +247,7 @@ def run(name, args, cfg):
     n = len(scen)
     clear = np.array([ref.polyline_clearance(grid, np.asarray(res.path[b], float))
                       for b in range(n)])
-    ok = clear >= args.margin - 1e-5
+    ok = clear >= args.margin
     good = np.asarray(res.feasible) & ok
     length = np.asarray(res.length, float)
     octile = np.array([o for _, _, o in scen])

@@ -127,7 +127,7 @@ def run_map(name, grid, scen, cfg, margin, seed, repeats):
         aa = ref.any_angle_shortest(grid, s.start, s.goal)
         length = float(res.length[b])
         recs.append(dict(
-            scen=s, feasible=bool(res.feasible[b]), clear=clear, ok=clear >= margin - 1e-5,
+            scen=s, feasible=bool(res.feasible[b]), clear=clear, ok=clear >= margin,
             length=length, oc=s.optimal_length, aa=aa, grid_length=float(res.grid_length[b]),
             cost=float(res.cost[b]), lib_clear=float(res.clearance[b]), scene=scenes[b]))
     return dict(name=name, n=n, first=first, run=run, recs=recs,

@@ -59,7 +59,7 @@ def main():
         aa = ref.any_angle_shortest(g, st, go)
         oc = ref.octile_dijkstra(g, ref.xy_to_cell(g.shape, *st), ref.xy_to_cell(g.shape, *go))
         length = float(res.length[b])
-        rec = dict(feasible=bool(res.feasible[b]), clear=clear, ok=clear >= 0.1 - 1e-5,
+        rec = dict(feasible=bool(res.feasible[b]), clear=clear, ok=clear >= 0.1,
                    length=length, aa=aa, oc=oc)
         stats["paper" if b < 4 else "random"].append(rec)
         if b < 4:

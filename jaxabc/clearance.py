@@ -214,6 +214,48 @@ def polyline_clearance(path, padded, height, width, *, pieces_per_segment=1):
     return jnp.where(length <= n * (1.0 + 1e-6), d, 0.0)
 
 
+# A piece of length <= 1 stays within 0.5 of its midpoint, and the cells two or more away
+# from the midpoint's cell are at least 1 away from it: the 3x3 cells around the midpoint
+# decide every distance below NEAR_CAP.
+NEAR_CAP = 0.5
+# Bits of the 3x3 cells around the centre within the 5x5 layout of _neighbour_bits.
+_NEAR_BITS = tuple((i + 1) * (2 * RADIUS + 1) + (j + 1) for i in range(3) for j in range(3))
+
+
+def neighbour_bits(padded):
+    """Per padded cell, the blocked bits of its 5x5 neighbourhood (int32), for
+    :func:`near_clearance`: computed once per map and reused by every query."""
+    return _neighbour_bits(padded)
+
+
+def near_clearance(a, b, bits, height, width):
+    """Exact clearance of short segments (length <= 1), capped at ``NEAR_CAP`` (0.5).
+
+    The same as :func:`piece_clearance` below ``NEAR_CAP`` at about a third of its cost (the
+    3x3 cells around each piece's midpoint instead of 5x5), for checks of margins below 0.5.
+
+    Args:
+      a, b: ``(..., 2)`` endpoints; each piece must be at most one cell long.
+      bits: :func:`neighbour_bits` of the padded grid.
+    """
+    mid = 0.5 * (a + b)
+    hp, wp = bits.shape
+    col = jnp.floor(mid[..., 0]).astype(jnp.int32)
+    row = (height - 1 - jnp.floor(mid[..., 1])).astype(jnp.int32)
+    pr = jnp.clip(row + PAD, 0, hp - 1)
+    pc = jnp.clip(col + PAD, 0, wp - 1)
+    cell = bits.reshape(-1)[pr * wp + pc]
+    blocked = ((cell[..., None] >> np.asarray(_NEAR_BITS, np.int32)) & 1) > 0  # (..., 9)
+    di = np.repeat(np.arange(-1, 2), 3)  # row offset of each of the 9 cells
+    dj = np.tile(np.arange(-1, 2), 3)
+    lo = jnp.stack([col[..., None] + dj, height - (row[..., None] + di) - 1],
+                   -1).astype(a.dtype)  # (..., 9, 2)
+    d = segment_box_distance(a[..., None, :], b[..., None, :], lo, lo + 1.0)
+    d = jnp.min(jnp.where(blocked, d, NEAR_CAP), -1)
+    out = _outside(a, height, width) | _outside(b, height, width)
+    return jnp.where(out, 0.0, jnp.minimum(d, NEAR_CAP))
+
+
 def densify(path, extra: int):
     """Adds ``extra`` points spread evenly by arc length to a polyline, keeping its vertices.
 

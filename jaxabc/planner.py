@@ -166,6 +166,15 @@ class Config:
         ``waypoints`` (the seed as before), :data:`SEED_TIGHTEN_ROUNDS` for ``"auto"``.
         Not applied to a seed for the time/energy objectives in a current, nor under iabc's
         mover penalty (scenes with movers).
+      tighten: rounds of :func:`jaxabc.polish.tighten` on the picked polygon before it is
+        smoothed: each vertex slides towards its neighbours' chord by no more than the
+        exact clearance its two segments have to spare beyond the margin, so the polygon
+        stays certified clear and gets shorter (the polish keeps ``polish_buffer`` from the
+        walls; this takes most of it back). ``None`` (default): :data:`TIGHTEN_ROUNDS` on
+        maps larger than :data:`DIP_FROM` cells on a side with ``objective="length"``
+        (under ``variant="iabc"`` only in still water without movers, where its cost is
+        the length too), else 0; an integer applies as given. A tightened polygon that can
+        no longer be sailed in the current is not taken.
       iterations: ABC cycles (default 30: with the polish, more cycles buy no shorter paths
         on 20x20 maps; 30 cycles and 150 polish steps came out shorter than 50 and 100 on
         the seed-7 quality set, and faster, ``docs/benchmarks.md``).
@@ -250,6 +259,7 @@ class Config:
     polish_buffer: float = _P.polish_buffer
     seed_window: int | None = None
     seed_tighten: int | None = None
+    tighten: int | None = None
     block_trapped: bool = True
     block_corridors: bool = True
 
@@ -279,6 +289,8 @@ class Config:
             pos_int("seed_window", 1, 4096)
         if self.seed_tighten is not None:
             pos_int("seed_tighten", 0, 64)
+        if self.tighten is not None:
+            pos_int("tighten", 0, 64)
         for name, lo, hi in _INT_FIELDS:
             if name == "waypoints" and self.waypoints == "auto":
                 continue
@@ -413,6 +425,7 @@ class Result(NamedTuple):
     path: jax.Array  # (M, 2) the final path (smoothed when smoothing is on), start to goal
     length: jax.Array  # () length of `path`
     feasible: jax.Array  # () bool: `path` certified to keep `margin` from every blocked cell
+    #                    (with certify_slack to spare for rounding: 1.2e-4 cells at 256x256)
     clearance: jax.Array  # () certified lower bound on the clearance of `path` (capped 1.5)
     cost: jax.Array  # () colony cost of `waypoints`: the objective (length, time or energy)
     #                   plus the penalties of the config (obstacles; iabc: current, movers)
@@ -590,9 +603,25 @@ def certify_points(shape) -> int:
     return 3 * (shape[0] + shape[1])
 
 
-def _certified(clear, margin):
-    """A certified clearance passes when it keeps the margin and does not touch (margin 0)."""
-    return (clear >= margin) & (clear > 0)
+# Rounding allowance of the certificate, in units of the last place of the map's largest
+# coordinate (float32: 1.2e-4 cells on a 256x256 map, 1e-5 on 20x20). The certificate computes
+# in the path's own precision, and the points it adds along each segment are rounded there: on
+# a 256x256 cave map (benchmarks/memory.py) a path it put at 0.100004 was 0.099993 from the
+# nearest wall in float64 (tests/reference.py). A path passes only with this much to spare.
+CERTIFY_ULPS = 4
+
+
+def certify_slack(shape, dtype=None) -> float:
+    """What a certified clearance must exceed the margin by: :data:`CERTIFY_ULPS` units in the
+    last place of the map's largest coordinate, in ``dtype`` (default: JAX's float)."""
+    eps = float(jnp.finfo(jnp.result_type(float) if dtype is None else dtype).eps)
+    return CERTIFY_ULPS * eps * max(shape[-2:])
+
+
+def _certified(clear, margin, slack):
+    """A certified clearance passes when it keeps the margin, with ``slack`` to spare for
+    rounding, and does not touch (margin 0)."""
+    return (clear >= margin + slack) & (clear > 0)
 
 
 def _travel_time(path, scene: Scene, extra: int, max_crab, still: bool):
@@ -607,9 +636,10 @@ def _travel_time(path, scene: Scene, extra: int, max_crab, still: bool):
 def _clear_and_sailable(poly, scene: Scene, padded, extra: int, max_crab, still=False):
     """Whether the polygon ``(K + 2, 2)`` is certified clear and can be sailed."""
     h, w = scene.shape
-    clear = clearance.certify_fast(poly, padded, h, w, extra, target=scene.margin)
+    slack = certify_slack(scene.shape, poly.dtype)
+    clear = clearance.certify_fast(poly, padded, h, w, extra, target=scene.margin + slack)
     sail = jnp.isfinite(_travel_time(poly, scene, extra, max_crab, still))
-    return _certified(clear, scene.margin) & sail
+    return _certified(clear, scene.margin, slack) & sail
 
 
 def _first_certified(cand, order, scene: Scene, padded, extra: int, max_crab, still=False,
@@ -702,11 +732,26 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     pick = jnp.where(pick < 0, jnp.argmin(costs), pick)
     poly = polys[pick]
     cost = costs[pick]
+    recost = None  # whether the cost of `poly` is not `cost` (one cost call site, compiled once)
     if cfg.polish and POLISH_BLENDS:
         a = jnp.asarray(POLISH_BLENDS, cand.dtype)[jnp.maximum(blend, 0)]
         bx = cand[pick] + a * (cand[0] - cand[pick])
         poly = jnp.where(blend >= 0, polygon(bx.reshape(k, 2), scene), poly)
-        cost = jnp.where(blend >= 0, colony.clean(objective.full(bx[None])[0][0]), cost)
+        recost = blend >= 0
+    rounds = _tighten_rounds(scene, cfg, still)
+    if rounds:
+        pieces = min(64, max(TIGHTEN_PIECES, -(-extra // (k + 1))))
+        keep = scene.margin + 2 * certify_slack(scene.shape, poly.dtype) + TIGHTEN_EPS
+        tp = _polish.tighten(poly, clearance.neighbour_bits(padded), h, w, keep,
+                             rounds=rounds, pieces=pieces)
+        if not still:  # shorter, but perhaps across a current it cannot beat
+            ok = jnp.isfinite(_travel_time(tp, scene, extra, p.max_crab, still))
+            tp = jnp.where(ok, tp, poly)
+        poly = tp
+        recost = jnp.asarray(True)
+    if recost is not None:
+        cost = jnp.where(recost, colony.clean(objective.full(poly[1:-1].reshape(1, -1))[0][0]),
+                         cost)
     path, _ = smooth.safe_smooth(
         poly, padded, h, w, scene.margin, cfg.smooth, spread=p.smooth_spread,
         rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)
@@ -716,15 +761,40 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     poly = jnp.where(same, polygon(still_x.reshape(k, 2), scene), poly)
     path = jnp.where(same, jnp.broadcast_to(scene.start, path.shape).astype(path.dtype), path)
     cost = jnp.where(same, colony.clean(objective.full(still_x[None])[0][0]), cost)
-    clear = clearance.certify_fast(path, padded, h, w, extra, target=scene.margin)
+    slack = certify_slack(scene.shape, path.dtype)
+    clear = clearance.certify_fast(path, padded, h, w, extra, target=scene.margin + slack)
     ttime = _travel_time(path, scene, extra, p.max_crab, still)
     ttime = jnp.where(same, 0.0, ttime)
-    feasible = _certified(clear, scene.margin) & jnp.isfinite(ttime)
+    feasible = _certified(clear, scene.margin, slack) & jnp.isfinite(ttime)
     return Result(
         waypoints=poly, path=path, length=path_length(path), feasible=feasible,
         clearance=clear, cost=cost, history=history,
         evaluations=state.evaluations, grid_length=glen, travel_time=ttime,
     )
+
+
+# Config.tighten=None: rounds of polish.tighten on the picked polygon, to margin + twice
+# certify_slack + TIGHTEN_EPS (so that the tightened polygon certifies), with TIGHTEN_PIECES
+# pieces of at most one cell per segment, or more when K is small, so that the K + 1
+# segments hold certify_points pieces in all (at most 64 each; longer segments keep their
+# vertices). Tuned on benchmarks/generated_maps.py seeds 1 and 2 (maze-64, maze-w2-64,
+# maze-128): 1 round took 0.3-0.4 % off the median length, 2 rounds 0.4-0.5 %, 3 rounds
+# 0.02 % more at half as much time again; 8 pieces against 4 took 0.2 % more on maze-64
+# (its segments are up to 8 cells long), 16 against 8 nothing.
+TIGHTEN_ROUNDS = 2
+TIGHTEN_PIECES = 8
+TIGHTEN_EPS = 1e-5
+
+
+def _tighten_rounds(scene: Scene, cfg: Config, still: bool) -> int:
+    """``Config.tighten`` resolved (static: the map's size, the config, ``still``)."""
+    if cfg.tighten is not None:
+        return cfg.tighten
+    if max(scene.shape) <= DIP_FROM or cfg.objective != "length":
+        return 0
+    if cfg.improved and (not still or _mover_penalty_on(scene, cfg)):
+        return 0  # iabc's cost of a path is then more than its length
+    return TIGHTEN_ROUNDS
 
 
 @functools.cache

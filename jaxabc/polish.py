@@ -16,6 +16,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from jaxabc import clearance
+
 
 def polish(cost_fn, x0, lower, upper, *, steps: int, learning_rate=0.03):
     """``steps`` projected Adam steps on ``cost_fn`` from ``x0``; the best iterate.
@@ -61,3 +63,68 @@ def polish(cost_fn, x0, lower, upper, *, steps: int, learning_rate=0.03):
     init = (x0, opt.init(x0), x0, jnp.asarray(jnp.inf, x0.dtype))
     (_, _, x, c), _ = jax.lax.scan(body, init, None, length=steps)
     return x, c
+
+
+def tighten(poly, bits, height: int, width: int, margin, *, rounds: int, pieces: int):
+    """Pulls a clear polygon tight against the margin, keeping it exactly clear.
+
+    Each interior vertex moves straight towards the chord of its two neighbours (which
+    shortens the polygon), by no more than the slack of its two segments: their exact
+    clearance (:func:`jaxabc.clearance.near_clearance`) less ``margin``. Moving one end of a
+    segment by ``s`` moves no point of it by more than ``s``, so the segment's clearance
+    falls by at most ``s``: every step keeps both segments at least ``margin`` from every
+    blocked cell, with no trial and no check. Odd and even vertices move in turn (their
+    segments do not overlap), ``rounds`` times each. A segment longer than ``pieces``
+    cells, or one already closer than ``margin``, gets no slack: its vertices stay put.
+
+    Args:
+      poly: ``(K + 2, 2)`` polygon, start and goal first and last (they stay put).
+      bits: :func:`jaxabc.clearance.neighbour_bits` of the padded grid.
+      height, width: the map's size (static).
+      margin: clearance to keep (below :data:`jaxabc.clearance.NEAR_CAP`; a larger one
+        leaves the polygon as it is).
+      rounds: rounds of moves (static).
+      pieces: pieces of at most one cell per segment in the clearance (static).
+
+    Returns:
+      ``(K + 2, 2)``: the tightened polygon, no longer than ``poly``.
+
+    Examples:
+      >>> import numpy as np, jax.numpy as jnp
+      >>> from jaxabc import clearance, polish
+      >>> g = np.zeros((4, 4), bool); g[1, 1] = True
+      >>> bits = clearance.neighbour_bits(clearance.pad_blocked(g))
+      >>> poly = jnp.array([[0.5, 0.5], [0.5, 3.5], [3.5, 3.5]])  # length 6, west of the cell
+      >>> t = polish.tighten(poly, bits, 4, 4, 0.1, rounds=8, pieces=4)
+      >>> length = jnp.sum(jnp.linalg.norm(jnp.diff(t, axis=0), axis=-1))
+      >>> bool(5.2 < length < 5.25)  # one bend round the corner (1, 3): at best 5.21
+      True
+      >>> bool(clearance.polyline_clearance(t, clearance.pad_blocked(g), 4, 4,
+      ...                                   pieces_per_segment=4).min() >= 0.1 - 1e-6)
+      True
+    """
+    k = poly.shape[0] - 2
+    if k < 1 or rounds < 1:
+        return poly
+    t = jnp.arange(pieces + 1, dtype=poly.dtype) / pieces
+    odd = (jnp.arange(1, k + 1) % 2) == 1
+
+    def move(j, p):  # the odd vertices on even j, the even ones on odd j
+        a, b = p[:-1], p[1:]
+        pts = a[:, None] + t[:, None] * (b - a)[:, None]  # (K + 1, pieces + 1, 2)
+        c = jnp.min(clearance.near_clearance(pts[:, :-1], pts[:, 1:], bits, height, width), -1)
+        short = jnp.sum((b - a) ** 2, -1) <= (pieces * (1.0 - 1e-6)) ** 2
+        c = jnp.where(short, c, 0.0)
+        slack = jnp.minimum(c[:-1], c[1:]) - margin  # (K,) of each interior vertex
+        a, v, b = p[:-2], p[1:-1], p[2:]
+        ab = b - a
+        s = jnp.clip(jnp.sum((v - a) * ab, -1) / jnp.maximum(jnp.sum(ab * ab, -1), 1e-12),
+                     0.0, 1.0)
+        d = a + s[:, None] * ab - v
+        dist = jnp.sqrt(jnp.sum(d * d, -1))
+        step = jnp.clip(jnp.minimum(slack, dist), 0.0, None)
+        step = jnp.where(odd == (j % 2 == 0), step, 0.0)
+        frac = jnp.where(dist > 0, step / jnp.where(dist > 0, dist, 1.0), 0.0)
+        return p.at[1:-1].add(frac[:, None] * d)
+
+    return jax.lax.fori_loop(0, 2 * rounds, move, poly)

@@ -110,6 +110,88 @@ def test_a_polished_polygon_just_inside_the_margin_is_blended_with_a_clear_one(m
         assert ref.polyline_clearance(grid, np.asarray(res.path, float)) >= 0.1 - 1e-5
         np.testing.assert_array_equal(res.path[-1], scene.goal)
         lengths[name] = float(res.length)
+    # Without the final tightening (on by default on maps larger than DIP_FROM; this one is
+    # 40x40) the same polygon is smoothed as it came out of the polish and blend.
+    assert max(scene.shape) > jaxabc.planner.DIP_FROM
+    loose = jaxabc.solve(scene, key=key, config=jaxabc.Config(tighten=0))
+    assert bool(loose.feasible)
     jax.clear_caches()
     # Without the blends the colony's polygon is taken, about a cell longer.
     assert lengths["default"] < lengths["none"] - 0.5, lengths
+    # The tightening takes back some of the polish's buffer from the walls.
+    assert lengths["default"] < float(loose.length) - 0.01, (lengths, float(loose.length))
+
+
+def _four_connected_route(grid, start, goal):
+    """Cell centres of a shortest 4-connected route (a BFS of its own): every segment between
+    two side-by-side free cells keeps at least 0.5 from every blocked cell."""
+    h, w = grid.shape
+    prev = {start: None}
+    todo = [start]
+    for cell in todo:
+        if cell == goal:
+            break
+        r, c = cell
+        for nxt in ((r + 1, c), (r - 1, c), (r, c + 1), (r, c - 1)):
+            if 0 <= nxt[0] < h and 0 <= nxt[1] < w and not grid[nxt] and nxt not in prev:
+                prev[nxt] = cell
+                todo.append(nxt)
+    route, cell = [], goal
+    while cell is not None:
+        route.append((cell[1] + 0.5, h - cell[0] - 0.5))
+        cell = prev[cell]
+    return np.array(route[::-1])
+
+
+def _length(p):
+    return float(np.sum(np.linalg.norm(np.diff(np.asarray(p, float), axis=0), axis=-1)))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tighten_shortens_a_clear_polygon_and_keeps_the_margin(seed):
+    from jaxabc import clearance
+
+    rng = np.random.default_rng(seed)
+    grid = rng.random((24, 24)) < 0.25
+    grid[0, 0] = grid[-1, -1] = False
+    grid[0, 1] = grid[1, 0] = grid[-1, -2] = grid[-2, -1] = False
+    route = _four_connected_route(grid, (0, 0), (23, 23))
+    assert ref.polyline_clearance(grid, route) >= 0.5 - 1e-9
+    bits = clearance.neighbour_bits(clearance.pad_blocked(grid))
+    margin = 0.1
+    out = np.asarray(polish.tighten(jnp.asarray(route, jnp.float32), bits, 24, 24, margin,
+                                    rounds=8, pieces=2), float)
+    np.testing.assert_array_equal(out[0], route[0])
+    np.testing.assert_array_equal(out[-1], route[-1])
+    # Clear of the margin, checked independently of the library (float32 rounding aside).
+    assert ref.polyline_clearance(grid, out) >= margin - 1e-5
+    # Much shorter than the staircase, and never shorter than the exact any-angle optimum.
+    optimum = ref.any_angle_shortest(grid, route[0], route[-1])
+    assert optimum - 1e-4 <= _length(out) <= _length(route) - 0.5 * (_length(route) - optimum)
+    # No slack below NEAR_CAP: nothing moves.
+    still = polish.tighten(jnp.asarray(route, jnp.float32), bits, 24, 24,
+                           clearance.NEAR_CAP, rounds=4, pieces=2)
+    np.testing.assert_array_equal(still, np.asarray(route, np.float32))
+
+
+def test_near_clearance_is_exact_below_its_cap():
+    from jaxabc import clearance
+
+    rng = np.random.default_rng(3)
+    grid = rng.random((10, 12)) < 0.3
+    bits = clearance.neighbour_bits(clearance.pad_blocked(grid))
+    a = rng.uniform([-0.3, -0.3], [12.3, 10.3], (400, 2))
+    ang = rng.uniform(0, 2 * np.pi, 400)
+    b = a + rng.uniform(0, 1, 400)[:, None] * np.stack([np.cos(ang), np.sin(ang)], -1)
+    got = np.asarray(clearance.near_clearance(jnp.asarray(a), jnp.asarray(b), bits, 10, 12))
+    want = np.array([ref.polyline_clearance(grid, np.stack([p, q]))
+                     for p, q in zip(a, b, strict=True)])
+    np.testing.assert_allclose(got, np.minimum(want, clearance.NEAR_CAP), atol=1e-5)
+    assert 0.2 < np.mean(want < clearance.NEAR_CAP) < 0.95  # both sides of the cap are tested
+
+
+def test_tighten_config_is_validated():
+    with pytest.raises(ValueError, match="tighten"):
+        jaxabc.Config(tighten=-1)
+    assert jaxabc.Config(tighten=3).tighten == 3
+    assert jaxabc.Config().structure != jaxabc.Config(tighten=0).structure
