@@ -606,7 +606,7 @@ def certify_points(shape) -> int:
 # Rounding allowance of the certificate, in units of the last place of the map's largest
 # coordinate (float32: 1.2e-4 cells on a 256x256 map, 1e-5 on 20x20). The certificate computes
 # in the path's own precision, and the points it adds along each segment are rounded there: on
-# a 256x256 cave map (benchmarks/memory.py) a path it put at 0.100004 was 0.099993 from the
+# a 256x256 cave map (benchmarks/memory.py) a polygon it put at 0.100004 was 0.099993 from the
 # nearest wall in float64 (tests/reference.py). A path passes only with this much to spare.
 CERTIFY_ULPS = 4
 

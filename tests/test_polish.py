@@ -106,8 +106,9 @@ def test_a_polished_polygon_just_inside_the_margin_is_blended_with_a_clear_one(m
         jax.clear_caches()  # POLISH_BLENDS is read when solve is traced
         res = jaxabc.solve(scene, key=key)
         assert bool(res.feasible)
-        # Clear of the margin, checked independently of the library.
-        assert ref.polyline_clearance(grid, np.asarray(res.path, float)) >= 0.1 - 1e-5
+        # Clear of the margin, checked independently of the library (in float64, strictly:
+        # the certificate asks for planner.certify_slack to spare for its own rounding).
+        assert ref.polyline_clearance(grid, np.asarray(res.path, float)) >= 0.1
         np.testing.assert_array_equal(res.path[-1], scene.goal)
         lengths[name] = float(res.length)
     # Without the final tightening (on by default on maps larger than DIP_FROM; this one is
@@ -115,6 +116,7 @@ def test_a_polished_polygon_just_inside_the_margin_is_blended_with_a_clear_one(m
     assert max(scene.shape) > jaxabc.planner.DIP_FROM
     loose = jaxabc.solve(scene, key=key, config=jaxabc.Config(tighten=0))
     assert bool(loose.feasible)
+    assert ref.polyline_clearance(grid, np.asarray(loose.path, float)) >= 0.1
     jax.clear_caches()
     # Without the blends the colony's polygon is taken, about a cell longer.
     assert lengths["default"] < lengths["none"] - 0.5, lengths
@@ -191,6 +193,9 @@ def test_near_clearance_is_exact_below_its_cap():
 
 
 def test_tighten_config_is_validated():
+    # The certificate's rounding allowance: 4 ulps of the largest coordinate.
+    slack = jaxabc.planner.certify_slack((256, 128), np.float32)
+    assert slack == pytest.approx(4 * 256 * float(np.finfo(np.float32).eps))
     with pytest.raises(ValueError, match="tighten"):
         jaxabc.Config(tighten=-1)
     assert jaxabc.Config(tighten=3).tighten == 3
