@@ -778,7 +778,7 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
 # pieces of at most one cell per segment, or more when K is small, so that the K + 1
 # segments hold certify_points pieces in all (at most 64 each; longer segments keep their
 # vertices). Tuned on benchmarks/generated_maps.py seeds 1 and 2 (maze-64, maze-w2-64,
-# maze-128): 1 round took 0.3-0.4 % off the median length, 2 rounds 0.4-0.5 %, 3 rounds
+# maze-128): 1 round took 0.2-0.4 % off the median length, 2 rounds 0.3-0.5 %, 3 rounds
 # 0.02 % more at half as much time again; 8 pieces against 4 took 0.2 % more on maze-64
 # (its segments are up to 8 cells long), 16 against 8 nothing.
 TIGHTEN_ROUNDS = 2
