@@ -53,34 +53,48 @@ def _neighbour_bits(padded):
     return bits
 
 
-def _centre_bits(col, row, padded):
-    """The :func:`_neighbour_bits` of the cells ``(row, col)`` (map indices, any shape)."""
-    hp, wp = padded.shape
+def _bits_at(col, row, bits):
+    """Entries of ``bits`` (:func:`_neighbour_bits` of a padded grid) at the cells
+    ``(row, col)`` (map indices, any shape)."""
+    hp, wp = bits.shape
     pr = jnp.clip(row + PAD, 0, hp - 1)
     pc = jnp.clip(col + PAD, 0, wp - 1)
-    return _neighbour_bits(padded).reshape(-1)[pr * wp + pc]
+    return bits.reshape(-1)[pr * wp + pc]
 
 
-def _neighbourhood(centres, padded, height):
-    """Boxes of the 5x5 cells around the cell containing each centre.
+def _centre_bits(col, row, padded):
+    """The :func:`_neighbour_bits` of the cells ``(row, col)`` (map indices, any shape)."""
+    return _bits_at(col, row, _neighbour_bits(padded))
+
+
+def _neighbourhood(centres, bits, height, radius=RADIUS):
+    """Boxes of the ``(2 radius + 1)^2`` cells (``radius <= RADIUS``) around the cell
+    containing each centre.
+
+    Args:
+      bits: :func:`_neighbour_bits` of the padded grid.
 
     Returns:
-      lo, hi: ``(..., 25, 2)`` lower-left and upper-right corners of the boxes (world coords).
-      blocked: ``(..., 25)`` bool.
+      lo, hi: ``(..., n, 2)`` lower-left and upper-right corners of the boxes (world coords).
+      blocked: ``(..., n)`` bool.
     """
     col = jnp.floor(centres[..., 0]).astype(jnp.int32)
     row = (height - 1 - jnp.floor(centres[..., 1])).astype(jnp.int32)
-    rows = row[..., None, None] + _OFF[:, None]  # (..., 5, 1)
-    cols = col[..., None, None] + _OFF[None, :]  # (..., 1, 5)
+    off = np.arange(-radius, radius + 1)
+    rows = row[..., None, None] + off[:, None]  # (..., m, 1)
+    cols = col[..., None, None] + off[None, :]  # (..., 1, m)
     rows, cols = jnp.broadcast_arrays(rows, cols)
-    n = (2 * RADIUS + 1) ** 2  # explicit, so that empty batches reshape too
+    n = off.size ** 2  # explicit, so that empty batches reshape too
     rows = rows.reshape(rows.shape[:-2] + (n,))
     cols = cols.reshape(cols.shape[:-2] + (n,))
     # A centre more than PAD cells outside the map is clipped onto the padding, so its
     # neighbours differ from clipping each neighbour alone; such points are outside the map,
     # and every caller reports them as clearance 0.
-    bits = _centre_bits(col, row, padded)
-    blocked = ((bits[..., None] >> np.arange(n, dtype=np.int32)) & 1) > 0
+    cell = _bits_at(col, row, bits)
+    # The bit of each of these cells in the 5x5 layout of _neighbour_bits.
+    which = np.array([(i + RADIUS) * (2 * RADIUS + 1) + (j + RADIUS) for i in off for j in off],
+                     np.int32)
+    blocked = ((cell[..., None] >> which) & 1) > 0
     lo = jnp.stack([cols, height - rows - 1], -1).astype(centres.dtype)
     return lo, lo + 1.0, blocked
 
@@ -168,6 +182,18 @@ def segment_box_distance(a, b, lo, hi):
     return jnp.where(_segment_hits_box(a, b, lo, hi), 0.0, jnp.sqrt(d2))
 
 
+def _capped_pieces(a, b, bits, height, width, radius, cap):
+    """Exact clearance of pieces of length <= 1 from the boxes within ``radius`` cells of
+    each midpoint's cell, capped at ``cap`` (``radius - 0.5``)."""
+    mid = 0.5 * (a + b)
+    lo, hi, blocked = _neighbourhood(mid, bits, height, radius)
+    d = segment_box_distance(a[..., None, :], b[..., None, :], lo, hi)
+    d = jnp.min(jnp.where(blocked, d, cap), -1)
+    d = jnp.minimum(d, cap)
+    out = _outside(a, height, width) | _outside(b, height, width)
+    return jnp.where(out, 0.0, d)
+
+
 def piece_clearance(a, b, padded, height, width):
     """Exact clearance of short segments (length <= 1), capped at ``PIECE_CAP``.
 
@@ -178,13 +204,7 @@ def piece_clearance(a, b, padded, height, width):
     Returns:
       ``(...)`` distances, 0 where the piece touches a blocked cell or leaves the map.
     """
-    mid = 0.5 * (a + b)
-    lo, hi, blocked = _neighbourhood(mid, padded, height)
-    d = segment_box_distance(a[..., None, :], b[..., None, :], lo, hi)
-    d = jnp.min(jnp.where(blocked, d, PIECE_CAP), -1)
-    d = jnp.minimum(d, PIECE_CAP)
-    out = _outside(a, height, width) | _outside(b, height, width)
-    return jnp.where(out, 0.0, d)
+    return _capped_pieces(a, b, _neighbour_bits(padded), height, width, RADIUS, PIECE_CAP)
 
 
 def polyline_clearance(path, padded, height, width, *, pieces_per_segment=1):
@@ -218,8 +238,6 @@ def polyline_clearance(path, padded, height, width, *, pieces_per_segment=1):
 # from the midpoint's cell are at least 1 away from it: the 3x3 cells around the midpoint
 # decide every distance below NEAR_CAP.
 NEAR_CAP = 0.5
-# Bits of the 3x3 cells around the centre within the 5x5 layout of _neighbour_bits.
-_NEAR_BITS = tuple((i + 1) * (2 * RADIUS + 1) + (j + 1) for i in range(3) for j in range(3))
 
 
 def neighbour_bits(padded):
@@ -238,22 +256,7 @@ def near_clearance(a, b, bits, height, width):
       a, b: ``(..., 2)`` endpoints; each piece must be at most one cell long.
       bits: :func:`neighbour_bits` of the padded grid.
     """
-    mid = 0.5 * (a + b)
-    hp, wp = bits.shape
-    col = jnp.floor(mid[..., 0]).astype(jnp.int32)
-    row = (height - 1 - jnp.floor(mid[..., 1])).astype(jnp.int32)
-    pr = jnp.clip(row + PAD, 0, hp - 1)
-    pc = jnp.clip(col + PAD, 0, wp - 1)
-    cell = bits.reshape(-1)[pr * wp + pc]
-    blocked = ((cell[..., None] >> np.asarray(_NEAR_BITS, np.int32)) & 1) > 0  # (..., 9)
-    di = np.repeat(np.arange(-1, 2), 3)  # row offset of each of the 9 cells
-    dj = np.tile(np.arange(-1, 2), 3)
-    lo = jnp.stack([col[..., None] + dj, height - (row[..., None] + di) - 1],
-                   -1).astype(a.dtype)  # (..., 9, 2)
-    d = segment_box_distance(a[..., None, :], b[..., None, :], lo, lo + 1.0)
-    d = jnp.min(jnp.where(blocked, d, NEAR_CAP), -1)
-    out = _outside(a, height, width) | _outside(b, height, width)
-    return jnp.where(out, 0.0, jnp.minimum(d, NEAR_CAP))
+    return _capped_pieces(a, b, bits, height, width, 1, NEAR_CAP)
 
 
 def densify(path, extra: int):

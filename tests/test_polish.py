@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jaxabc
-from jaxabc import polish
+from jaxabc import clearance, polish
 
 try:
     from . import reference as ref
@@ -151,8 +151,6 @@ def _length(p):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_tighten_shortens_a_clear_polygon_and_keeps_the_margin(seed):
-    from jaxabc import clearance
-
     rng = np.random.default_rng(seed)
     grid = rng.random((24, 24)) < 0.25
     grid[0, 0] = grid[-1, -1] = False
@@ -177,8 +175,6 @@ def test_tighten_shortens_a_clear_polygon_and_keeps_the_margin(seed):
 
 
 def test_near_clearance_is_exact_below_its_cap():
-    from jaxabc import clearance
-
     rng = np.random.default_rng(3)
     grid = rng.random((10, 12)) < 0.3
     bits = clearance.neighbour_bits(clearance.pad_blocked(grid))
