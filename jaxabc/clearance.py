@@ -27,8 +27,6 @@ POINT_CAP = float(RADIUS)
 PIECE_CAP = RADIUS - 0.5
 MAX_MARGIN = PIECE_CAP
 
-_OFF = np.arange(-RADIUS, RADIUS + 1)  # numpy: importing jaxabc starts no backend
-
 
 def pad_blocked(grid):
     """Pads an ``(H, W)`` bool grid with ``PAD`` blocked cells on every side."""
