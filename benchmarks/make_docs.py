@@ -64,6 +64,10 @@ def sections(quick: bool, peers_python: str | None):
          "up to 512x512", "generated_maps.py",
          ["--maps", "rooms-64,maze-64", "--n", "4", "--repeats", "1"] if q
          else ["--no-any-angle", "caves-256,city-512", "--fig", str(FIG / "generated_maps.png")]),
+        ("generated_maps_seed7", "Generated maps nothing was tuned on, another seed: new maps "
+         "and scenarios", "generated_maps.py",
+         ["--maps", "rooms-64", "--n", "4", "--repeats", "1", "--seed", "7"] if q
+         else ["--seed", "7", "--no-any-angle", "caves-256,city-512"]),
         ("generated_maps_margin0", "Generated mazes without a margin: what the planner loses "
          "itself", "generated_maps.py",
          ["--maps", "maze-w1-64", "--n", "4", "--repeats", "1", "--margin", "0"] if q

@@ -425,7 +425,7 @@ class Result(NamedTuple):
     path: jax.Array  # (M, 2) the final path (smoothed when smoothing is on), start to goal
     length: jax.Array  # () length of `path`
     feasible: jax.Array  # () bool: `path` certified to keep `margin` from every blocked cell
-    #                    (with certify_slack to spare for rounding: 1.2e-4 cells at 256x256)
+    #                    (with certify_slack to spare for rounding: 6.1e-5 cells at 256x256)
     clearance: jax.Array  # () certified lower bound on the clearance of `path` (capped 1.5)
     cost: jax.Array  # () colony cost of `waypoints`: the objective (length, time or energy)
     #                   plus the penalties of the config (obstacles; iabc: current, movers)
@@ -604,11 +604,16 @@ def certify_points(shape) -> int:
 
 
 # Rounding allowance of the certificate, in units of the last place of the map's largest
-# coordinate (float32: 1.2e-4 cells on a 256x256 map, 1e-5 on 20x20). The certificate computes
-# in the path's own precision, and the points it adds along each segment are rounded there: on
-# a 256x256 cave map (benchmarks/memory.py) a polygon it put at 0.100004 was 0.099993 from the
-# nearest wall in float64 (tests/reference.py). A path passes only with this much to spare.
-CERTIFY_ULPS = 4
+# coordinate (float32: 6.1e-5 cells on a 256x256 map, 4.8e-6 on 20x20). The certificate
+# computes in the path's own precision, and the points it adds along each segment are rounded
+# there: on a 256x256 cave map (benchmarks/memory.py) a polygon it put at 0.100004 was
+# 0.099993 from the nearest wall in float64 (tests/reference.py). A path passes only with this
+# much to spare. The candidate polygons keep CANDIDATE_SLACK times as much: the path is
+# sampled from the picked polygon, and its points are rounded again (a path sampled along a
+# polygon certified with the same allowance fell 1.6e-6 below it, benchmarks/
+# generated_maps.py --seed 7, maze-128, and was reported infeasible).
+CERTIFY_ULPS = 2
+CANDIDATE_SLACK = 2
 
 
 def certify_slack(shape, dtype=None) -> float:
@@ -636,7 +641,7 @@ def _travel_time(path, scene: Scene, extra: int, max_crab, still: bool):
 def _clear_and_sailable(poly, scene: Scene, padded, extra: int, max_crab, still=False):
     """Whether the polygon ``(K + 2, 2)`` is certified clear and can be sailed."""
     h, w = scene.shape
-    slack = certify_slack(scene.shape, poly.dtype)
+    slack = CANDIDATE_SLACK * certify_slack(scene.shape, poly.dtype)
     clear = clearance.certify_fast(poly, padded, h, w, extra, target=scene.margin + slack)
     sail = jnp.isfinite(_travel_time(poly, scene, extra, max_crab, still))
     return _certified(clear, scene.margin, slack) & sail
@@ -741,7 +746,8 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     rounds = _tighten_rounds(scene, cfg, still)
     if rounds:
         pieces = min(64, max(TIGHTEN_PIECES, -(-extra // (k + 1))))
-        keep = scene.margin + 2 * certify_slack(scene.shape, poly.dtype) + TIGHTEN_EPS
+        keep = (scene.margin + 2 * CANDIDATE_SLACK * certify_slack(scene.shape, poly.dtype)
+                + TIGHTEN_EPS)
         tp = _polish.tighten(poly, clearance.neighbour_bits(padded), h, w, keep,
                              rounds=rounds, pieces=pieces)
         if not still:  # shorter, but perhaps across a current it cannot beat
@@ -752,8 +758,10 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     if recost is not None:
         cost = jnp.where(recost, colony.clean(objective.full(poly[1:-1].reshape(1, -1))[0][0]),
                          cost)
+    # The smoothing keeps the margin with the path's rounding allowance to spare.
+    slack = certify_slack(scene.shape, poly.dtype)
     path, _ = smooth.safe_smooth(
-        poly, padded, h, w, scene.margin, cfg.smooth, spread=p.smooth_spread,
+        poly, padded, h, w, scene.margin + slack, cfg.smooth, spread=p.smooth_spread,
         rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)
     # Start == goal: the path stays put (length exactly 0), all waypoints at the start.
     same = jnp.all(scene.start == scene.goal)
@@ -761,7 +769,6 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     poly = jnp.where(same, polygon(still_x.reshape(k, 2), scene), poly)
     path = jnp.where(same, jnp.broadcast_to(scene.start, path.shape).astype(path.dtype), path)
     cost = jnp.where(same, colony.clean(objective.full(still_x[None])[0][0]), cost)
-    slack = certify_slack(scene.shape, path.dtype)
     clear = clearance.certify_fast(path, padded, h, w, extra, target=scene.margin + slack)
     ttime = _travel_time(path, scene, extra, p.max_crab, still)
     ttime = jnp.where(same, 0.0, ttime)
@@ -774,13 +781,14 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
 
 
 # Config.tighten=None: rounds of polish.tighten on the picked polygon, to margin + twice
-# certify_slack + TIGHTEN_EPS (so that the tightened polygon certifies), with TIGHTEN_PIECES
-# pieces of at most one cell per segment, or more when K is small, so that the K + 1
-# segments hold certify_points pieces in all (at most 64 each; longer segments keep their
-# vertices). Tuned on benchmarks/generated_maps.py seeds 1 and 2 (maze-64, maze-w2-64,
-# maze-128): 1 round took 0.2-0.4 % off the median length, 2 rounds 0.3-0.5 %, 3 rounds
-# 0.02 % more at half as much time again; 8 pieces against 4 took 0.2 % more on maze-64
-# (its segments are up to 8 cells long), 16 against 8 nothing.
+# the candidates' allowance (CANDIDATE_SLACK * certify_slack) + TIGHTEN_EPS (so that the
+# tightened polygon certifies), with TIGHTEN_PIECES pieces of at most one cell per
+# segment, or more when K is small, so that the K + 1 segments hold certify_points pieces
+# in all (at most 64 each; longer segments keep their vertices). Tuned on
+# benchmarks/generated_maps.py seeds 1 and 2 (maze-64, maze-w2-64, maze-128): 1 round took
+# 0.2-0.4 % off the median length, 2 rounds 0.3-0.5 %, 3 rounds 0.02 % more at half as much
+# time again; 8 pieces against 4 took 0.2 % more on maze-64 (its segments are up to 8 cells
+# long), 16 against 8 nothing.
 TIGHTEN_ROUNDS = 2
 TIGHTEN_PIECES = 8
 TIGHTEN_EPS = 1e-5

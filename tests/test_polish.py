@@ -189,9 +189,9 @@ def test_near_clearance_is_exact_below_its_cap():
 
 
 def test_tighten_config_is_validated():
-    # The certificate's rounding allowance: 4 ulps of the largest coordinate.
+    # The certificate's rounding allowance: 2 ulps of the largest coordinate.
     slack = jaxabc.planner.certify_slack((256, 128), np.float32)
-    assert slack == pytest.approx(4 * 256 * float(np.finfo(np.float32).eps))
+    assert slack == pytest.approx(2 * 256 * float(np.finfo(np.float32).eps))
     with pytest.raises(ValueError, match="tighten"):
         jaxabc.Config(tighten=-1)
     assert jaxabc.Config(tighten=3).tighten == 3
