@@ -743,11 +743,13 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
         bx = cand[pick] + a * (cand[0] - cand[pick])
         poly = jnp.where(blend >= 0, polygon(bx.reshape(k, 2), scene), poly)
         recost = blend >= 0
+    # The path's rounding allowance (the candidates were certified with CANDIDATE_SLACK
+    # times as much).
+    slack = certify_slack(scene.shape, poly.dtype)
     rounds = _tighten_rounds(scene, cfg, still)
     if rounds:
         pieces = min(64, max(TIGHTEN_PIECES, -(-extra // (k + 1))))
-        keep = (scene.margin + 2 * CANDIDATE_SLACK * certify_slack(scene.shape, poly.dtype)
-                + TIGHTEN_EPS)
+        keep = scene.margin + 2 * CANDIDATE_SLACK * slack + TIGHTEN_EPS
         tp = _polish.tighten(poly, clearance.neighbour_bits(padded), h, w, keep,
                              rounds=rounds, pieces=pieces)
         if not still:  # shorter, but perhaps across a current it cannot beat
@@ -759,7 +761,6 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
         cost = jnp.where(recost, colony.clean(objective.full(poly[1:-1].reshape(1, -1))[0][0]),
                          cost)
     # The smoothing keeps the margin with the path's rounding allowance to spare.
-    slack = certify_slack(scene.shape, poly.dtype)
     path, _ = smooth.safe_smooth(
         poly, padded, h, w, scene.margin + slack, cfg.smooth, spread=p.smooth_spread,
         rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)
