@@ -9,7 +9,8 @@ needs about one pass per change of general heading (5-8 on 256x256 city and maze
 one whole-grid sweep per step as synchronous Bellman-Ford does. Each pass is ``O(H W)`` work,
 each sweep a ``fori_loop`` that updates the field's rows in place, and everything vectorises
 over scenes. Diagonal moves may not cut the corner of a blocked cell
-(the MovingAI convention).
+(the MovingAI convention). ``moves=16`` adds the knight moves (length sqrt 5), whose sweeps
+reach two columns (rows) aside.
 
 The field is exact: every value is the length of a route, each relaxation is monotone, and a
 fixed point of the relaxation is the shortest-route length, computed by the same float
@@ -51,9 +52,10 @@ def _move_ok(free):
 
 
 _SQRT2 = math.sqrt(2.0)
+_SQRT5 = math.sqrt(5.0)
 
 
-def _sweep(d, costs, reverse: bool = False):
+def _sweep(d, costs, reverse: bool = False, knights: bool = False):
     """One Gauss-Seidel sweep over the rows of ``d``, in place: north to south (each row
     relaxed from the updated row above), or south to north with ``reverse``.
 
@@ -62,14 +64,20 @@ def _sweep(d, costs, reverse: bool = False):
     row the sweep comes from (``r - 1``, or ``r + 1`` with ``reverse``), column ``c`` plus the
     offset. Or ``costs`` is the ``(H, W)`` bool free mask itself, for the octile moves of
     :func:`distance_field` (1 and sqrt 2, no corner cutting), tested row by row instead of
-    read from cost arrays (which took a third of the field's time to build).
+    read from cost arrays (which took a third of the field's time to build); with
+    ``knights``, also the four knight moves (length sqrt 5) towards the rows the sweep comes
+    from: to the next row two columns aside and to the row after it one column aside, allowed
+    as in :func:`_move_ok16` (the two cells that the move passes through free). With both
+    kinds in every sweep, a sweep settles every stretch of route that is monotone in rows,
+    as with 8 moves (with one kind per sweep, as the weighted sweeps have them, the fields of
+    generated mazes took twice as many passes).
 
     A ``fori_loop`` that updates ``d`` row by row: on the CPU about twice as fast as a
     ``scan`` that stacks new rows (and reversed or transposed copies of them) for the next
     sweep, on the same float operations."""
     h, w = d.shape
     octile = not isinstance(costs, tuple)
-    lat = 1 if octile else (len(costs) - 1) // 2
+    lat = (2 if knights else 1) if octile else (len(costs) - 1) // 2
     inf = jnp.full((lat,), jnp.inf, d.dtype)
 
     def shifted(prev, k, fill=inf):  # prev[c + k], fill beyond the ends
@@ -83,7 +91,7 @@ def _sweep(d, costs, reverse: bool = False):
     def body(i, carry):
         # prev: the row swept last, not padded (with a padded copy in the carry XLA no
         # longer updated d in place: 18x slower on 256x256)
-        d, prev = carry
+        d, prev, prev2 = carry  # prev2: the row swept before prev (knights only)
         r = h - 1 - i if reverse else i
         row = at(d, r)
         if octile:
@@ -96,8 +104,20 @@ def _sweep(d, costs, reverse: bool = False):
             diag = jnp.float32(_SQRT2)
             left = jnp.where(there & shifted(here, -1, no), shifted(prev, -1) + diag, jnp.inf)
             right = jnp.where(there & shifted(here, 1, no), shifted(prev, 1) + diag, jnp.inf)
-            new = jnp.minimum(row, jnp.where(
-                here, jnp.minimum(prev + jnp.float32(1.0), jnp.minimum(left, right)), jnp.inf))
+            best = jnp.minimum(prev + jnp.float32(1.0), jnp.minimum(left, right))
+            if knights:
+                sq5 = jnp.float32(_SQRT5)
+                kl = jnp.where(shifted(here, -1, no) & shifted(there, -1, no),
+                               shifted(prev, -2) + sq5, jnp.inf)
+                kr = jnp.where(shifted(here, 1, no) & shifted(there, 1, no),
+                               shifted(prev, 2) + sq5, jnp.inf)
+                # Two rows on, one column aside: through the row between, straight on and
+                # one column aside.
+                kl2 = jnp.where(there & shifted(there, -1, no), shifted(prev2, -1) + sq5, jnp.inf)
+                kr2 = jnp.where(there & shifted(there, 1, no), shifted(prev2, 1) + sq5, jnp.inf)
+                best = jnp.minimum(jnp.minimum(best, jnp.minimum(kl, kr)),
+                                   jnp.minimum(kl2, kr2))
+            new = jnp.minimum(row, jnp.where(here, best, jnp.inf))
         else:
             a = [at(x, r) for x in costs]
             new = jnp.minimum(jnp.minimum(row, prev + a[0]),
@@ -105,13 +125,14 @@ def _sweep(d, costs, reverse: bool = False):
             if lat == 2:
                 new = jnp.minimum(new, jnp.minimum(shifted(prev, -2) + a[3],
                                                    shifted(prev, 2) + a[4]))
-        return jax.lax.dynamic_update_index_in_dim(d, new, r, 0), new
+        return jax.lax.dynamic_update_index_in_dim(d, new, r, 0), new, prev
 
-    d, _ = jax.lax.fori_loop(0, h, body, (d, jnp.full((w,), jnp.inf, d.dtype)))
+    empty = jnp.full((w,), jnp.inf, d.dtype)
+    d, _, _ = jax.lax.fori_loop(0, h, body, (d, empty, empty))
     return d
 
 
-def distance_field(grid, goal_rc, start_rc=None):
+def distance_field(grid, goal_rc, start_rc=None, moves: int = 8):
     """8-connected, no-corner-cutting distance from every cell to ``goal_rc``.
 
     Args:
@@ -121,6 +142,11 @@ def distance_field(grid, goal_rc, start_rc=None):
         about the start is final (see :func:`_relax`). Those cells, and so the start's
         distance and the route down the field from it (:func:`grid_route`), are bit for bit
         those of the full field; the other cells may hold more than their distance.
+      moves: 8, or 16 for the 8 moves and the knight moves of :data:`MOVES16` (length
+        sqrt 5, allowed when the four cells that their segment passes through are free):
+        the same field as :func:`weighted_distance_field` with each move's length as its
+        cost, without building the cost arrays. With 8 headings a route's length overstates
+        the straight line between its ends by up to 8 %, with 16 by under 3 %.
 
     Returns:
       ``(H, W)`` float32 path lengths in cells (``inf`` where unreachable or blocked).
@@ -132,6 +158,8 @@ def distance_field(grid, goal_rc, start_rc=None):
       >>> [float(x) for x in d[2]]  # no corner cutting round the wall
       [2.0, 3.0, 4.0, 5.0]
     """
+    if moves not in (8, 16):
+        raise ValueError(f"moves: expected 8 or 16, got {moves!r}")
     grid = jnp.asarray(grid, bool)
     h, w = grid.shape
     free = ~grid
@@ -139,10 +167,10 @@ def distance_field(grid, goal_rc, start_rc=None):
     d0 = jnp.where(free, d0, jnp.inf)
     # The sweeps test the moves on the free mask (rows, then columns: transposed once).
     ft = free.T
-    return _relax(d0, free, free, ft, ft, start_rc)
+    return _relax(d0, free, free, ft, ft, start_rc, knights=moves == 16)
 
 
-def _relax(d0, down, up, east, west, start_rc=None):
+def _relax(d0, down, up, east, west, start_rc=None, knights: bool = False):
     """Gauss-Seidel: sweeps down, up, east and west (each with its move costs, see
     :func:`_sweep`; ``east`` and ``west`` for the transposed grid) until a whole pass lowers
     no distance; with ``start_rc``, until a whole pass lowers no distance to below ``T``, a
@@ -157,8 +185,8 @@ def _relax(d0, down, up, east, west, start_rc=None):
 
     def body(c):
         d, _ = c
-        n = _sweep(_sweep(d, down), up, reverse=True)
-        n = _sweep(_sweep(n.T, east), west, reverse=True).T
+        n = _sweep(_sweep(d, down, knights=knights), up, reverse=True, knights=knights)
+        n = _sweep(_sweep(n.T, east, knights=knights), west, reverse=True, knights=knights).T
         lower = n < d
         if start_rc is not None:
             ds = n[start_rc[0], start_rc[1]]
@@ -217,7 +245,7 @@ def flood_fill(seed, allowed):
 _WALK_CHUNK = 32
 
 
-def grid_route(grid, start, goal, max_steps: int):
+def grid_route(grid, start, goal, max_steps: int, moves: int = 8):
     """Cells of a shortest 8-connected route from the start's cell to the goal's cell.
 
     The route descends the :func:`distance_field` from the start, one move per step, and
@@ -229,6 +257,13 @@ def grid_route(grid, start, goal, max_steps: int):
       start, goal: ``(2,)`` world points.
       max_steps: length of the returned route (static); the route is padded with the goal
         cell once it arrives.
+      moves: 8; or 16, to descend (with the 8 moves) the field of the 16 moves
+        (``distance_field(..., moves=16)``). The route is still 8-connected, but it follows
+        the way round the blocked cells that is shortest with 16 headings, which is closer
+        to the shortest way at any angle: with 8 headings a route that runs at a slant
+        counts up to 8 % too long, and a shortest 8-connected route may go round a wall on
+        the side that is longer at any angle. Its length is then that of the 8-connected
+        route returned, which may exceed the shortest 8-connected one.
 
     Returns:
       ``(points (max_steps + 1, 2), length, reachable)``: the route as world points (cell
@@ -247,15 +282,16 @@ def grid_route(grid, start, goal, max_steps: int):
     h, w = grid.shape
     goal_rc = cell_of(goal, h, w)
     start_rc = jnp.stack(cell_of(start, h, w))
-    d = distance_field(grid, goal_rc, start_rc)
+    d = distance_field(grid, goal_rc, start_rc, moves=moves)
     reachable = jnp.isfinite(d[start_rc[0], start_rc[1]])
-    cells, _ = _walk(_descend(d, _move_ok(~jnp.asarray(grid, bool))), reachable, start_rc,
-                     jnp.stack(goal_rc), max_steps)
+    cells, walked = _walk(_descend(d, _move_ok(~jnp.asarray(grid, bool))), reachable, start_rc,
+                          jnp.stack(goal_rc), max_steps)
     centres = jnp.stack([cells[:, 1] + 0.5, h - cells[:, 0] - 0.5], -1).astype(jnp.float32)
     at_goal = (cells[:, 0] == goal_rc[0]) & (cells[:, 1] == goal_rc[1])
     pts = jnp.where(at_goal[:, None], goal[None], centres)
     pts = pts.at[0].set(jnp.where(at_goal[0], goal, start))
-    return pts, d[start_rc[0], start_rc[1]], reachable
+    length = d[start_rc[0], start_rc[1]] if moves == 8 else jnp.where(reachable, walked, jnp.inf)
+    return pts, length, reachable
 
 
 def _descend(d, ok):

@@ -500,13 +500,23 @@ def _seed_mode(cfg: Config, still: bool) -> str:
     return "length" if still or cfg.objective == "length" else cfg.objective
 
 
+# Maps larger than this (their longer side) seed objective="length" from an 8-connected route
+# that descends the 16-move distance field (gridsearch.grid_route(..., moves=16)): on
+# benchmarks/generated_maps.py seed 3, maze-128, half the octile routes went round a wall
+# block on the side that is 1 % longer at any angle, and the colony and tightening stayed
+# there (median 1.034 of the any-angle optimum; 1.025 with the 16-move field). On the
+# 20x20 and 32x32 maps the octile route serves, and their results stay as they were.
+SEED_MOVES16_FROM = 32
+
+
 def _seed_route(scene: Scene, mode: str, max_crab):
     """The seed's grid route: ``(points, length, reachable)`` of a shortest route, or for a
     current-aware ``mode`` the cheapest route by move time (energy), with its ``to_go``
     costs as a fourth element (:func:`gridsearch.weighted_route`)."""
     h, w = scene.shape
     if mode == "length":
-        return gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w)
+        moves = 16 if max(h, w) > SEED_MOVES16_FROM else 8
+        return gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w, moves=moves)
     # 16 moves: with only 8 headings a gentle detour to a current costs up to 8 % too much
     # length and is missed; the knight moves bring that down to under 3 %.
     cost = currents.move_costs(scene, mode, max_crab=max_crab, neighbours=SEED_NEIGHBOURS)

@@ -763,6 +763,32 @@ def _segment_cells_free(grid, a, b, n=101):
     return bool(inside.all() and not grid[r, c].any())
 
 
+def lattice16_distances(grid, goal_rc):
+    """Shortest route length from every cell centre to ``goal_rc`` with 16 moves: those of
+    :func:`octile_distances` and the knight moves (one row and two columns, or two rows and
+    one column, of length sqrt 5), allowed when every cell under their segment is free
+    (sampled), as in :func:`current_lattice_times`.
+
+    Returns:
+        ``(H, W)`` float64, ``inf`` where blocked or unreachable.
+    """
+    grid = _check_grid(grid)
+    moves = list(_MOVES8) + [(dr, dc) for dr in (-2, -1, 1, 2) for dc in (-2, -1, 1, 2)
+                             if abs(dr) != abs(dc)]
+
+    def step(pr, pc, dr, dc):
+        if abs(dr) + abs(dc) == 3:
+            a = cell_centre(grid.shape, pr, pc)
+            b = cell_centre(grid.shape, pr + dr, pc + dc)
+            if not _segment_cells_free(grid, a, b):
+                return math.inf
+        elif dr and dc and (grid[pr + dr, pc] or grid[pr, pc + dc]):
+            return math.inf
+        return math.hypot(dr, dc)
+
+    return _dijkstra_to_goal(grid, goal_rc, moves, step)
+
+
 def current_lattice_times(grid, goal_rc, field, speed, max_crab=math.pi / 3, pieces=4,
                           neighbours=8):
     """Fastest 8-connected route time from every cell centre to ``goal_rc`` in a current.

@@ -644,6 +644,68 @@ def test_distance_field_stopped_at_the_start_is_exact_up_to_it():
     assert stopped_early >= 2  # the test can tell a full field from a stopped one
 
 
+def test_distance_field_with_16_moves_matches_independent_dijkstra():
+    """``moves=16`` adds the knight moves: the field equals a separate Dijkstra with 16 moves
+    (tests/reference.py), bit for bit the weighted sweeps with each move's length as its
+    cost, and is below the octile field where a route runs at a slant."""
+    rng = np.random.default_rng(11)
+    gs = jaxabc.gridsearch
+    dist16 = jax.jit(lambda g, q: gs.distance_field(g, q, moves=16))
+    lengths = np.array([math.hypot(*m) for m in gs.MOVES16], np.float32)
+    lower = 0
+    for g in (_serpentine(24), rng.random((20, 23)) < 0.3):
+        free = np.argwhere(~g)
+        goal = tuple(int(v) for v in free[rng.integers(len(free))])
+        want = ref.lattice16_distances(g, goal)
+        got = np.asarray(dist16(g, goal))
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+        fin = np.isfinite(want)
+        np.testing.assert_allclose(got[fin], want[fin], rtol=1e-5)
+        cost = np.broadcast_to(lengths[:, None, None], (16, *g.shape))
+        np.testing.assert_array_equal(got, np.asarray(gs.weighted_distance_field(g, goal, cost)))
+        octile = ref.octile_distances(g, goal)
+        assert np.all(want[fin] <= octile[fin] + 1e-9)
+        lower += int(np.sum(want[fin] < octile[fin] - 1e-3))
+    assert lower > 10
+    with pytest.raises(ValueError, match="moves"):
+        gs.distance_field(np.zeros((3, 3), bool), (0, 0), moves=12)
+
+
+def test_grid_route_with_16_moves_takes_the_side_shorter_at_any_angle():
+    """A wall with a way round above and below: the shortest 8-connected route goes above,
+    though below is shorter at any angle (both by the references, each way on its own);
+    ``grid_route(..., moves=16)`` goes below, still with 8-connected moves that keep off the
+    blocked cells, and its length is that of its own moves."""
+    g = np.zeros((24, 24), bool)
+    g[3:12, 6] = True
+    s_rc, g_rc = (4, 2), (19, 23)
+    above, below = g.copy(), g.copy()
+    above[12:, 6] = True  # only the way above
+    below[:3, 6] = True  # only the way below
+    s_xy, g_xy = ref.cell_centre(g.shape, *s_rc), ref.cell_centre(g.shape, *g_rc)
+    assert ref.octile_dijkstra(above, s_rc, g_rc) < ref.octile_dijkstra(below, s_rc, g_rc) - 0.5
+    assert ref.any_angle_shortest(below, s_xy, g_xy) < ref.any_angle_shortest(above, s_xy,
+                                                                            g_xy) - 0.5
+    route = jax.jit(jaxabc.gridsearch.grid_route, static_argnums=(3, 4))
+    sides = {}
+    for moves in (8, 16):
+        pts, length, ok = route(g, jnp.asarray(s_xy, jnp.float32), jnp.asarray(g_xy, jnp.float32),
+                                24 * 24, moves)
+        pts = np.asarray(pts, np.float64)
+        assert bool(ok) and np.all(pts[-1] == g_xy) and np.all(pts[0] == s_xy)
+        steps = np.diff(pts, axis=0)
+        assert np.all(np.abs(steps) <= 1 + 1e-6)  # 8-connected moves (or staying put)
+        assert float(length) == pytest.approx(np.linalg.norm(steps, axis=1).sum(), rel=1e-5)
+        assert ref.polyline_clearance(g, pts) > 0  # no blocked cell, no cut corner
+        at_wall = pts[np.abs(pts[:, 0] - 6.5) < 1e-6, 1]  # where it crosses the wall's column
+        sides[moves] = "above" if np.all(at_wall > 24 - 3) else (
+            "below" if np.all(at_wall < 24 - 12) else "?")
+    assert sides == {8: "above", 16: "below"}
+    assert float(route(g, jnp.asarray(s_xy, jnp.float32), jnp.asarray(g_xy, jnp.float32),
+                       24 * 24, 8)[1]) == pytest.approx(ref.octile_dijkstra(g, s_rc, g_rc),
+                                                        rel=1e-5)
+
+
 def test_route_walk_stops_pads_and_truncates():
     """The walk stops at the goal and pads with it; a short ``max_steps`` truncates the same
     route; an unreachable goal leaves the route at the start (checked against a Dijkstra)."""
