@@ -756,10 +756,12 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     # The path's rounding allowance (the candidates were certified with CANDIDATE_SLACK
     # times as much).
     slack = certify_slack(scene.shape, poly.dtype)
+    # What the tightening and the corner cuts keep: twice the candidates' allowance over the
+    # margin, so that what they return certifies.
+    keep = scene.margin + 2 * CANDIDATE_SLACK * slack + TIGHTEN_EPS
     rounds = _tighten_rounds(scene, cfg, still)
     if rounds:
         pieces = min(64, max(TIGHTEN_PIECES, -(-extra // (k + 1))))
-        keep = scene.margin + 2 * CANDIDATE_SLACK * slack + TIGHTEN_EPS
         tp = _polish.tighten(poly, clearance.neighbour_bits(padded), h, w, keep,
                              rounds=rounds, pieces=pieces)
         if not still:  # shorter, but perhaps across a current it cannot beat
@@ -770,10 +772,25 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     if recost is not None:
         cost = jnp.where(recost, colony.clean(objective.full(poly[1:-1].reshape(1, -1))[0][0]),
                          cost)
+    # Where the smoothing gives up (on maps larger than DIP_FROM, nearly always: its bound
+    # fails along the segments at the margin), the polygon with its corners cut.
+    fallback = None
+    levels = _chamfer_levels(scene, cfg)
+    if levels:
+        bits = clearance.neighbour_bits(padded)
+        fallback = poly
+        for _ in range(levels):
+            fallback = _polish.chamfer(fallback, bits, h, w, keep, rounds=CHAMFER_ROUNDS)
+        if not still:  # shorter, but perhaps across a current it cannot beat
+            ok = jnp.isfinite(_travel_time(fallback, scene, extra, p.max_crab, still))
+            sharp = jnp.concatenate([poly[:1], jnp.repeat(poly[1:-1], 2 ** levels, 0),
+                                     poly[-1:]], 0)
+            fallback = jnp.where(ok, fallback, sharp)
     # The smoothing keeps the margin with the path's rounding allowance to spare.
     path, _ = smooth.safe_smooth(
         poly, padded, h, w, scene.margin + slack, cfg.smooth, spread=p.smooth_spread,
-        rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples)
+        rounds=cfg.smooth_rounds, order=cfg.bspline_order, samples=cfg.smooth_samples,
+        fallback=fallback)
     # Start == goal: the path stays put (length exactly 0), all waypoints at the start.
     same = jnp.all(scene.start == scene.goal)
     still_x = jnp.tile(scene.start, k).astype(cand.dtype)
@@ -803,6 +820,27 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
 TIGHTEN_ROUNDS = 2
 TIGHTEN_PIECES = 8
 TIGHTEN_EPS = 1e-5
+
+
+# On maps larger than DIP_FROM, where the smoothing gives up, the path is the polygon with
+# each corner cut by polish.chamfer, CHAMFER_LEVELS times (each level halves the corners'
+# angles: 2 levels come within about 5 % of what an arc round each blocked corner at the
+# margin saves), CHAMFER_ROUNDS rounds each (a right-angle bend at the margin comes within
+# 0.3 ** rounds of its tangent cut), fewer levels where the path's points cannot hold them.
+CHAMFER_LEVELS = 2
+CHAMFER_ROUNDS = 4
+
+
+def _chamfer_levels(scene: Scene, cfg: Config) -> int:
+    """Levels of :func:`polish.chamfer` for the smoothing's fallback (static)."""
+    if max(scene.shape) <= DIP_FROM or cfg.smooth == "none":
+        return 0
+    k = cfg.waypoints
+    m = smooth.num_points(k, cfg.smooth, order=cfg.bspline_order, samples=cfg.smooth_samples)
+    levels = CHAMFER_LEVELS
+    while levels and (2 ** levels) * k + 2 > m:
+        levels -= 1
+    return levels
 
 
 def _tighten_rounds(scene: Scene, cfg: Config, still: bool) -> int:

@@ -128,3 +128,76 @@ def tighten(poly, bits, height: int, width: int, margin, *, rounds: int, pieces:
         return p.at[1:-1].add(frac[:, None] * d)
 
     return jax.lax.fori_loop(0, 2 * rounds, move, poly)
+
+
+def chamfer(poly, bits, height: int, width: int, margin, *, rounds: int):
+    """Cuts each interior corner of a clear polygon by a chord, keeping it exactly clear.
+
+    Corner ``V`` becomes the two points ``A = V + t u_in`` and ``B = V + t u_out``, at the
+    same distance ``t`` along its two edges (``u``: their unit directions), so the polygon
+    runs ``... -> A -> B -> ...`` and no longer through ``V``; the rest of each edge stays
+    as it was. ``t`` starts at 0 (the chord is the point ``V``) and grows, ``rounds`` times,
+    by the slack of the chord: its exact clearance
+    (:func:`jaxabc.clearance.near_clearance`) less ``margin``. Growing ``t`` by ``s``
+    moves ``A`` and ``B``, and so every point of the chord, by no more than ``s``, so the
+    chord keeps at least ``margin`` from every blocked cell, with no trial and no check (the
+    argument of :func:`tighten`). At a corner that bends round a blocked cell's corner at
+    the margin, ``t`` tends to where the chord touches the margin's disc round it; elsewhere
+    up to half a cell, and never beyond half of either edge, so the chords of neighbouring
+    corners do not overlap. The polygon gets no longer (a chord is no longer than the two
+    pieces of edge it replaces).
+
+    Args:
+      poly: ``(N, 2)`` polygon, start and goal first and last (they stay put); its segments
+        should keep ``margin`` (the remaining pieces of edge keep what their edge kept).
+      bits: :func:`jaxabc.clearance.neighbour_bits` of the padded grid.
+      height, width: the map's size (static).
+      margin: clearance to keep (below :data:`jaxabc.clearance.NEAR_CAP`; a larger one
+        leaves every corner as it is, ``A = B = V``).
+      rounds: rounds of growth (static).
+
+    Returns:
+      ``(2 N - 2, 2)``: start, ``A_1, B_1, ..., A_{N-2}, B_{N-2}``, goal.
+
+    Examples:
+      >>> import numpy as np, jax.numpy as jnp
+      >>> from jaxabc import clearance, polish
+      >>> g = np.zeros((4, 4), bool); g[2, 2] = True  # the cell x in [2, 3], y in [1, 2]
+      >>> bits = clearance.neighbour_bits(clearance.pad_blocked(g))
+      >>> m = 0.1  # a right-angle bend at the margin round the cell's corner (2, 2)
+      >>> poly = jnp.array([[1.9, 0.5], [1.9, 2.1], [3.5, 2.1]])
+      >>> out = polish.chamfer(poly, bits, 4, 4, m, rounds=6)
+      >>> out.shape
+      (4, 2)
+      >>> t = float(jnp.linalg.norm(out[1] - poly[1]))  # the tangent chord: t = (2 - sqrt 2) m
+      >>> bool(abs(t - (2 - 2 ** 0.5) * m) < 1e-3)
+      True
+      >>> bool(clearance.polyline_clearance(out, clearance.pad_blocked(g), 4, 4,
+      ...                                   pieces_per_segment=4).min() >= m - 1e-6)
+      True
+    """
+    k = poly.shape[0] - 2
+    if k < 1:
+        return poly
+    v = poly[1:-1]
+    e_in, e_out = poly[:-2] - v, poly[2:] - v
+    l_in = jnp.sqrt(jnp.sum(e_in * e_in, -1))
+    l_out = jnp.sqrt(jnp.sum(e_out * e_out, -1))
+    u_in = e_in / jnp.where(l_in > 0, l_in, 1.0)[:, None]
+    u_out = e_out / jnp.where(l_out > 0, l_out, 1.0)[:, None]
+    # Half of each edge at most (the neighbouring corner may take the other half) and half a
+    # cell (the chord, at most a cell long, is one piece of near_clearance).
+    cap = jnp.minimum(jnp.minimum(l_in, l_out) * 0.5, 0.5)
+
+    def ends(t):
+        return v + t[:, None] * u_in, v + t[:, None] * u_out
+
+    def grow(_, t):
+        a, b = ends(t)
+        slack = clearance.near_clearance(a, b, bits, height, width) - margin
+        return jnp.minimum(t + jnp.maximum(slack, 0.0), cap)
+
+    t = jax.lax.fori_loop(0, rounds, grow, jnp.zeros((k,), poly.dtype))
+    a, b = ends(t)
+    mid = jnp.stack([a, b], 1).reshape(2 * k, 2)
+    return jnp.concatenate([poly[:1], mid, poly[-1:]], 0)

@@ -110,7 +110,7 @@ def test_a_polished_polygon_just_inside_the_margin_is_blended_with_a_clear_one(m
         # the certificate asks for planner.certify_slack to spare for its own rounding).
         assert ref.polyline_clearance(grid, np.asarray(res.path, float)) >= 0.1
         np.testing.assert_array_equal(res.path[-1], scene.goal)
-        lengths[name] = float(res.length)
+        lengths[name] = _length(res.waypoints)  # the polygon (the path has its corners cut)
     # Without the final tightening (on by default on maps larger than DIP_FROM; this one is
     # 40x40) the same polygon is smoothed as it came out of the polish and blend.
     assert max(scene.shape) > jaxabc.planner.DIP_FROM
@@ -121,7 +121,14 @@ def test_a_polished_polygon_just_inside_the_margin_is_blended_with_a_clear_one(m
     # Without the blends the colony's polygon is taken, about a cell longer.
     assert lengths["default"] < lengths["none"] - 0.5, lengths
     # The tightening takes back some of the polish's buffer from the walls.
-    assert lengths["default"] < float(loose.length) - 0.01, (lengths, float(loose.length))
+    assert lengths["default"] < _length(loose.waypoints) - 0.01, (lengths,
+                                                                   _length(loose.waypoints))
+    # On a map this size the smoothing gives up (its bound fails along the segments at the
+    # margin), and the path is the polygon with its corners cut: shorter than the
+    # waypoints' polygon, and clear (checked above).
+    poly = np.asarray(res.waypoints, float)
+    assert _length(res.path) < _length(poly) - 0.02, (_length(res.path), _length(poly))
+    assert float(res.length) == pytest.approx(_length(res.path), rel=1e-5)
 
 
 def _four_connected_route(grid, start, goal):
@@ -172,6 +179,51 @@ def test_tighten_shortens_a_clear_polygon_and_keeps_the_margin(seed):
     still = polish.tighten(jnp.asarray(route, jnp.float32), bits, 24, 24,
                            clearance.NEAR_CAP, rounds=4, pieces=2)
     np.testing.assert_array_equal(still, np.asarray(route, np.float32))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_chamfer_cuts_the_corners_of_a_tight_polygon_and_keeps_the_margin(seed):
+    """A polygon pulled tight at the margin (tighten) has its corners cut, twice over: each
+    level doubles the vertices, the path gets shorter, stays clear of the margin by an
+    independent check, and never gets shorter than the exact optimum among the blocked
+    cells grown by the margin's disc's inscribed square (margin / sqrt 2), a lower bound."""
+    rng = np.random.default_rng(seed)
+    grid = rng.random((24, 24)) < 0.25
+    grid[0, 0] = grid[-1, -1] = False
+    grid[0, 1] = grid[1, 0] = grid[-1, -2] = grid[-2, -1] = False
+    route = _four_connected_route(grid, (0, 0), (23, 23))
+    bits = clearance.neighbour_bits(clearance.pad_blocked(grid))
+    margin = 0.1
+    tight = polish.tighten(jnp.asarray(route, jnp.float32), bits, 24, 24, margin + 1e-5,
+                           rounds=8, pieces=2)
+    chamfer = jax.jit(polish.chamfer, static_argnums=(2, 3), static_argnames="rounds")
+    one = chamfer(tight, bits, 24, 24, margin + 1e-5, rounds=4)
+    two = chamfer(one, bits, 24, 24, margin + 1e-5, rounds=4)
+    n = tight.shape[0]
+    assert one.shape == (2 * n - 2, 2) and two.shape == (4 * n - 6, 2)
+    for out in (one, two):
+        out = np.asarray(out, float)
+        np.testing.assert_array_equal(out[0], route[0])
+        np.testing.assert_array_equal(out[-1], route[-1])
+        assert ref.polyline_clearance(grid, out) >= margin - 1e-5
+    lengths = [_length(p) for p in (tight, one, two)]
+    bound = ref.any_angle_shortest(grid, route[0], route[-1], eps=margin / np.sqrt(2),
+                                   push=1.001 * margin / np.sqrt(2))
+    assert bound - 1e-4 <= lengths[2] < lengths[1] < lengths[0] - 0.01, (bound, lengths)
+    # The chords lie in the corners: every new vertex is on an edge of the polygon before.
+    def off(q, a, b):  # distance from q to the segment a-b
+        d = b - a
+        t = np.clip(np.dot(q - a, d) / max(np.dot(d, d), 1e-18), 0.0, 1.0)
+        return np.linalg.norm(q - (a + t * d))
+
+    t64 = np.asarray(tight, float)
+    on_edge = [min(off(q, a, b) for a, b in zip(t64[:-1], t64[1:], strict=True))
+               for q in np.asarray(one, float)]
+    assert max(on_edge) < 1e-4
+    # No slack below NEAR_CAP: no corner is cut.
+    still = np.asarray(chamfer(tight, bits, 24, 24, clearance.NEAR_CAP, rounds=4))
+    np.testing.assert_array_equal(still[1:-1:2], np.asarray(tight)[1:-1])
+    np.testing.assert_array_equal(still[2:-1:2], np.asarray(tight)[1:-1])
 
 
 def test_near_clearance_is_exact_below_its_cap():
