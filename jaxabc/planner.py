@@ -180,7 +180,9 @@ class Config:
         the seed-7 quality set, and faster, ``docs/benchmarks.md``).
       limit: trials before a source is abandoned to a scout; ``None`` = ``S * 2K / 2``.
       smooth: ``"bspline"`` (collision-safe uniform B-spline, the paper's Advanced_sprcv),
-        ``"bezier"`` (quadratic Bezier corners) or ``"none"`` (the waypoint polygon).
+        ``"bezier"`` (quadratic Bezier corners) or ``"none"`` (the waypoint polygon). Where
+        the collision check gives up on the curve, the path is the polygon; on maps larger
+        than 32 cells, the polygon with its corners cut (:func:`jaxabc.polish.chamfer`).
       bspline_order: B-spline order ``k`` (MATLAB spcrv's default is 4).
       smooth_samples: points per B-spline span or per Bezier corner.
       smooth_spread: initial corner spread in ``[0, 0.5]`` (how much of each edge a corner

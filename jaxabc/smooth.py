@@ -10,7 +10,9 @@ is checked piece by piece with a conservative (Lipschitz) clearance bound from
 :mod:`jaxabc.clearance`; every corner that shapes a piece that may come closer than the margin
 has its spread halved, and in the last round set to 0,
 which pulls the curve back onto the (checked) polygon locally. The number of rounds is fixed,
-so it stays jittable; if a violation survives them, the polygon itself is returned.
+so it stays jittable; if a violation survives them, the polygon itself is returned (or the
+caller's ``fallback``: the planner passes the polygon with its corners cut,
+:func:`jaxabc.polish.chamfer`, on maps larger than 32 cells).
 
 B-spline control points. The curve is the uniform B-spline of order ``k`` (MATLAB's
 ``spcrv(c, k)``) over the control sequence
