@@ -59,25 +59,26 @@ def _sweep(d, costs, reverse: bool = False, knights: bool = False):
     """One Gauss-Seidel sweep over the rows of ``d``, in place: north to south (each row
     relaxed from the updated row above), or south to north with ``reverse``.
 
-    ``costs`` are 3 (lateral offsets 0, -1, +1) or 5 (0, -1, +1, -2, +2: the knight moves)
-    ``(H, W)`` arrays, ``costs[k][r, c]``: the cost of the move from cell ``(r, c)`` to the
-    row the sweep comes from (``r - 1``, or ``r + 1`` with ``reverse``), column ``c`` plus the
-    offset. Or ``costs`` is the ``(H, W)`` bool free mask itself, for the octile moves of
+    ``costs`` are 3 (lateral offsets 0, -1, +1) or 7 (0, -1, +1, -2, +2, then -1, +1 to the
+    row after it: the knight moves) ``(H, W)`` arrays, ``costs[k][r, c]``: the cost of the
+    move from cell ``(r, c)`` to the row the sweep comes from (``r - 1``, or ``r + 1`` with
+    ``reverse``; the last two, ``r - 2`` or ``r + 2``), column ``c`` plus the offset. Or
+    ``costs`` is the ``(H, W)`` bool free mask itself, for the octile moves of
     :func:`distance_field` (1 and sqrt 2, no corner cutting), tested row by row instead of
     read from cost arrays (which took a third of the field's time to build); with
     ``knights``, also the four knight moves (length sqrt 5) towards the rows the sweep comes
     from: to the next row two columns aside and to the row after it one column aside, allowed
     as in :func:`_move_ok16` (the two cells that the move passes through free). With both
     kinds in every sweep, a sweep settles every stretch of route that is monotone in rows,
-    as with 8 moves (with one kind per sweep, as the weighted sweeps have them, the fields of
-    generated mazes took twice as many passes).
+    as with 8 moves (with one kind per sweep, the fields of generated mazes took twice as
+    many passes). The 7 cost arrays do the same for the weighted sweeps.
 
     A ``fori_loop`` that updates ``d`` row by row: on the CPU about twice as fast as a
     ``scan`` that stacks new rows (and reversed or transposed copies of them) for the next
     sweep, on the same float operations."""
     h, w = d.shape
     octile = not isinstance(costs, tuple)
-    lat = (2 if knights else 1) if octile else (len(costs) - 1) // 2
+    lat = (2 if knights else 1) if octile else (1 if len(costs) == 3 else 2)
     inf = jnp.full((lat,), jnp.inf, d.dtype)
 
     def shifted(prev, k, fill=inf):  # prev[c + k], fill beyond the ends
@@ -125,6 +126,8 @@ def _sweep(d, costs, reverse: bool = False, knights: bool = False):
             if lat == 2:
                 new = jnp.minimum(new, jnp.minimum(shifted(prev, -2) + a[3],
                                                    shifted(prev, 2) + a[4]))
+                new = jnp.minimum(new, jnp.minimum(shifted(prev2, -1) + a[5],
+                                                   shifted(prev2, 1) + a[6]))
         return jax.lax.dynamic_update_index_in_dim(d, new, r, 0), new, prev
 
     empty = jnp.full((w,), jnp.inf, d.dtype)
@@ -576,8 +579,12 @@ MOVES = _MOVES  # (dr, dc) of the 8 moves, the order of a ``(8, H, W)`` move-cos
 # the order of a ``(16, H, W)`` move-cost array.
 MOVES16 = _MOVES + ((-1, -2), (-1, 2), (1, -2), (1, 2), (-2, -1), (-2, 1), (2, -1), (2, 1))
 # Indices into MOVES16 of each sweep orientation's moves: to the row (column) that the sweep
-# relaxes from, lateral offsets 0, -1, +1, -2, +2.
-_SWEEP16 = ((0, 4, 5, 8, 9), (1, 6, 7, 10, 11), (2, 4, 6, 12, 14), (3, 5, 7, 13, 15))
+# relaxes from, lateral offsets 0, -1, +1, -2, +2, then to the row (column) after it, lateral
+# offsets -1, +1. Every knight move is in two orientations: with one kind of knight move per
+# sweep, a route that alternates the kinds settled one move per pass (twice as many passes on
+# generated mazes).
+_SWEEP16 = ((0, 4, 5, 8, 9, 12, 13), (1, 6, 7, 10, 11, 14, 15), (2, 4, 6, 12, 14, 8, 10),
+            (3, 5, 7, 13, 15, 9, 11))
 
 
 def _move_ok16(free):
