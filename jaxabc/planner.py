@@ -762,10 +762,11 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     # margin, so that what they return certifies.
     keep = scene.margin + 2 * CANDIDATE_SLACK * slack + TIGHTEN_EPS
     rounds = _tighten_rounds(scene, cfg, still)
+    levels = _chamfer_levels(scene, cfg)
+    bits = clearance.neighbour_bits(padded) if rounds or levels else None
     if rounds:
         pieces = min(64, max(TIGHTEN_PIECES, -(-extra // (k + 1))))
-        tp = _polish.tighten(poly, clearance.neighbour_bits(padded), h, w, keep,
-                             rounds=rounds, pieces=pieces)
+        tp = _polish.tighten(poly, bits, h, w, keep, rounds=rounds, pieces=pieces)
         if not still:  # shorter, but perhaps across a current it cannot beat
             ok = jnp.isfinite(_travel_time(tp, scene, extra, p.max_crab, still))
             tp = jnp.where(ok, tp, poly)
@@ -777,9 +778,7 @@ def _solve(scene: Scene, key, p: Params, cfg: Config, still: bool = False,
     # Where the smoothing gives up (on maps larger than DIP_FROM, nearly always: its bound
     # fails along the segments at the margin), the polygon with its corners cut.
     fallback = None
-    levels = _chamfer_levels(scene, cfg)
     if levels:
-        bits = clearance.neighbour_bits(padded)
         fallback = poly
         for _ in range(levels):
             fallback = _polish.chamfer(fallback, bits, h, w, keep, rounds=CHAMFER_ROUNDS)

@@ -165,30 +165,6 @@ def curve(poly, spread, mode: str, *, order: int = 4, samples: int = 8):
     raise ValueError(f"smooth: unknown mode {mode!r}; choose one of {MODES}")
 
 
-def sample_polygon(poly, num: int):
-    """``num`` points along a polygon ``(N, 2)`` with ``N <= num``: every vertex in order,
-    each segment with the same number of points (the first ones one more when ``num - 1`` is
-    not a multiple of ``N - 1``), evenly spaced along it; the last point is the polygon's.
-
-    Examples:
-      >>> import jax.numpy as jnp
-      >>> pts = sample_polygon(jnp.array([[0.0, 0.0], [3.0, 0.0], [3.0, 1.0]]), 6)
-      >>> pts.tolist()
-      [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [3.0, 0.5], [3.0, 1.0]]
-    """
-    n = poly.shape[0]
-    if not 2 <= n <= num:
-        raise ValueError(f"sample_polygon: need 2 <= N <= num, got N={n}, num={num}")
-    per = np.full(n - 1, (num - 1) // (n - 1))
-    per[:(num - 1) % (n - 1)] += 1
-    seg = np.repeat(np.arange(n - 1), per)  # (num - 1,) the segment of each point
-    start = np.concatenate([[0], np.cumsum(per)[:-1]])
-    frac = ((np.arange(num - 1) - start[seg]) / per[seg]).astype(np.float32)
-    a, b = poly[seg], poly[seg + 1]
-    pts = a + jnp.asarray(frac, poly.dtype)[:, None] * (b - a)
-    return jnp.concatenate([pts, poly[-1:]], 0)
-
-
 def num_points(num_corners: int, mode: str, *, order: int = 4, samples: int = 8) -> int:
     """``M``, the number of points of :func:`curve`'s path for ``K = num_corners``."""
     if mode == "none":
@@ -221,7 +197,7 @@ def safe_smooth(poly, padded, height: int, width: int, margin, mode: str, *,
       rounds: checking rounds; 0 returns the unchecked curve (the paper's plain smoothing).
       fallback: optional polygon ``(N, 2)`` (``N <= M``, the same start and goal, checked
         by the caller) to return instead of ``poly`` when a violation survives the rounds,
-        as :func:`sample_polygon` spreads it over the path's ``M`` points.
+        with ``M - N`` points added by :func:`jaxabc.clearance.densify` (its vertices kept).
 
     Returns:
       ``(path (M, 2), spread (K,))``: the smoothed path and the final corner spreads.
@@ -253,6 +229,6 @@ def safe_smooth(poly, padded, height: int, width: int, margin, mode: str, *,
     if fallback is None:
         back = curve(poly, f, mode, order=order, samples=samples)
     else:
-        back = sample_polygon(fallback, path.shape[0])
+        back = clearance.densify(fallback, path.shape[0] - fallback.shape[0])
     path = jnp.where(still, back, path)
     return path, f

@@ -145,35 +145,28 @@ def test_safe_smooth_repairs_corner_cut(mode):
     assert _length(safe) <= _length(poly) + 1e-5
 
 
-def test_sample_polygon_keeps_every_vertex_in_order():
-    rng = np.random.default_rng(2)
-    poly = jnp.asarray(rng.uniform(0, 5, (7, 2)), jnp.float32)
-    for num in (7, 8, 20, 61):
-        pts = np.asarray(smooth.sample_polygon(poly, num), np.float64)
-        assert pts.shape == (num, 2)
-        # Every vertex comes in order, and every point lies on the polygon.
-        idx = [int(np.argmin(np.linalg.norm(pts - v, axis=1))) for v in np.asarray(poly)]
-        assert idx == sorted(idx) and idx[0] == 0 and idx[-1] == num - 1
-        assert np.min([np.min(np.linalg.norm(pts - v, axis=1)) for v in np.asarray(poly)]) == 0
-        assert _dist_to_polygon(pts, poly).max() < 1e-5
-        assert _length(pts) == pytest.approx(_length(poly), rel=1e-5)
-    with pytest.raises(ValueError, match="sample_polygon"):
-        smooth.sample_polygon(poly, 6)
-    for mode in smooth.MODES:  # num_points is the shape curve() returns
+def test_num_points_is_the_length_of_the_curve():
+    poly = jnp.asarray(np.random.default_rng(2).uniform(0, 5, (7, 2)), jnp.float32)
+    for mode in smooth.MODES:
         assert smooth.num_points(5, mode) == smooth.curve(poly, jnp.full(5, 0.3), mode).shape[0]
 
 
 def test_safe_smooth_returns_its_fallback_where_a_violation_survives():
     g, poly = _corner_case()
     padded = clearance.pad_blocked(g)
-    # A margin no curve keeps: the last resort is the polygon, or the fallback if given.
-    back = jnp.asarray(np.linspace(np.asarray(poly[0]), np.asarray(poly[-1]), 4), jnp.float32)
+    # A margin no curve keeps: the last resort is the polygon, or the fallback if given,
+    # spread over the same number of points with every one of its vertices kept.
+    back = jnp.asarray([poly[0], [2.5, 1.0], [1.0, 2.0], [3.5, 4.5], poly[-1]], jnp.float32)
     plain, _ = smooth.safe_smooth(poly, padded, 5, 5, 5.0, "bspline")
     path, f = smooth.safe_smooth(poly, padded, 5, 5, 5.0, "bspline", fallback=back)
     assert np.all(np.asarray(f) == 0) and path.shape == plain.shape
     assert _dist_to_polygon(plain, poly).max() < 1e-5
-    np.testing.assert_allclose(np.asarray(path), np.asarray(smooth.sample_polygon(
-        back, plain.shape[0])))
+    pts = np.asarray(path, np.float64)
+    idx = [int(np.argmin(np.linalg.norm(pts - v, axis=1))) for v in np.asarray(back)]
+    assert idx == sorted(idx) and idx[0] == 0 and idx[-1] == len(pts) - 1
+    assert max(np.min(np.linalg.norm(pts - v, axis=1)) for v in np.asarray(back)) == 0
+    assert _dist_to_polygon(pts, back).max() < 1e-5
+    assert _length(pts) == pytest.approx(_length(back), rel=1e-5)
 
 
 @pytest.mark.parametrize("mode", ["bspline", "bezier"])
