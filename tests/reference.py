@@ -773,20 +773,29 @@ def lattice16_distances(grid, goal_rc):
         ``(H, W)`` float64, ``inf`` where blocked or unreachable.
     """
     grid = _check_grid(grid)
-    moves = list(_MOVES8) + [(dr, dc) for dr in (-2, -1, 1, 2) for dc in (-2, -1, 1, 2)
-                             if abs(dr) != abs(dc)]
 
     def step(pr, pc, dr, dc):
-        if abs(dr) + abs(dc) == 3:
-            a = cell_centre(grid.shape, pr, pc)
-            b = cell_centre(grid.shape, pr + dr, pc + dc)
-            if not _segment_cells_free(grid, a, b):
-                return math.inf
-        elif dr and dc and (grid[pr + dr, pc] or grid[pr, pc + dc]):
-            return math.inf
-        return math.hypot(dr, dc)
+        return math.hypot(dr, dc) if _lattice_move_ok(grid, pr, pc, dr, dc) else math.inf
 
-    return _dijkstra_to_goal(grid, goal_rc, moves, step)
+    return _dijkstra_to_goal(grid, goal_rc, _lattice_moves(16), step)
+
+
+def _lattice_moves(neighbours):
+    """The 8 moves, and for ``neighbours=16`` the knight moves too."""
+    moves = list(_MOVES8)
+    if neighbours == 16:
+        moves += [(dr, dc) for dr in (-2, -1, 1, 2) for dc in (-2, -1, 1, 2)
+                  if abs(dr) != abs(dc)]
+    return moves
+
+
+def _lattice_move_ok(grid, pr, pc, dr, dc):
+    """Whether the move ``(dr, dc)`` between free cells may be taken: a diagonal one cuts no
+    blocked corner, a knight move crosses only free cells (sampled)."""
+    if abs(dr) + abs(dc) == 3:
+        return _segment_cells_free(grid, cell_centre(grid.shape, pr, pc),
+                                   cell_centre(grid.shape, pr + dr, pc + dc))
+    return not (dr and dc and (grid[pr + dr, pc] or grid[pr, pc + dc]))
 
 
 def current_lattice_times(grid, goal_rc, field, speed, max_crab=math.pi / 3, pieces=4,
@@ -804,22 +813,15 @@ def current_lattice_times(grid, goal_rc, field, speed, max_crab=math.pi / 3, pie
         ``(H, W)`` float64, ``inf`` where blocked or unreachable.
     """
     grid = _check_grid(grid)
-    moves = list(_MOVES8)
-    if neighbours == 16:
-        moves += [(dr, dc) for dr in (-2, -1, 1, 2) for dc in (-2, -1, 1, 2)
-                  if abs(dr) != abs(dc)]
 
     def step(pr, pc, dr, dc):
+        if not _lattice_move_ok(grid, pr, pc, dr, dc):
+            return math.inf
         a = cell_centre(grid.shape, pr, pc)
         b = cell_centre(grid.shape, pr + dr, pc + dc)
-        if abs(dr) + abs(dc) == 3:
-            if not _segment_cells_free(grid, a, b):
-                return math.inf
-        elif dr and dc and (grid[pr + dr, pc] or grid[pr, pc + dc]):
-            return math.inf
         return _sail_pieces(a, b, field, speed, max_crab, pieces)
 
-    return _dijkstra_to_goal(grid, goal_rc, moves, step)
+    return _dijkstra_to_goal(grid, goal_rc, _lattice_moves(neighbours), step)
 
 
 def time_optimal_lattice(grid, start_xy, goal_xy, field, speed, *, margin=0.1,
