@@ -10,7 +10,8 @@ one whole-grid sweep per step as synchronous Bellman-Ford does. Each pass is ``O
 each sweep a ``fori_loop`` that updates the field's rows in place, and everything vectorises
 over scenes. Diagonal moves may not cut the corner of a blocked cell
 (the MovingAI convention). ``moves=16`` adds the knight moves (length sqrt 5), whose sweeps
-reach two columns (rows) aside.
+reach two columns (rows) aside. ``grid_route(..., subdivide=2)`` searches half cells, where
+corridors one or two cells wide leave room for slanting moves.
 
 The field is exact: every value is the length of a route, each relaxation is monotone, and a
 fixed point of the relaxation is the shortest-route length, computed by the same float
@@ -248,7 +249,7 @@ def flood_fill(seed, allowed):
 _WALK_CHUNK = 32
 
 
-def grid_route(grid, start, goal, max_steps: int, moves: int = 8):
+def grid_route(grid, start, goal, max_steps: int, moves: int = 8, subdivide: int = 1):
     """Cells of a shortest 8-connected route from the start's cell to the goal's cell.
 
     The route descends the :func:`distance_field` from the start, one move per step, and
@@ -267,6 +268,14 @@ def grid_route(grid, start, goal, max_steps: int, moves: int = 8):
         counts up to 8 % too long, and a shortest 8-connected route may go round a wall on
         the side that is longer at any angle. Its length is then that of the 8-connected
         route returned, which may exceed the shortest 8-connected one.
+      subdivide: search a lattice of ``subdivide`` x ``subdivide`` sub-cells per cell (a
+        sub-cell is blocked where its cell is): the route's points are sub-cell centres and
+        its length is in cells. In passages one or two cells wide the lattice of cell
+        centres cannot follow a slanting way (a diagonal move may not cut a blocked corner),
+        so it overstates such a way by up to 16 % and may take a longer passage instead; on
+        half cells (``subdivide=2``) the route has room to slant there. It costs about four
+        times the search. ``max_steps`` counts sub-cell steps (``subdivide ** 2 * H * W``
+        is always enough).
 
     Returns:
       ``(points (max_steps + 1, 2), length, reachable)``: the route as world points (cell
@@ -282,6 +291,16 @@ def grid_route(grid, start, goal, max_steps: int, moves: int = 8):
       >>> float(length), bool(ok)
       (6.0, True)
     """
+    if not isinstance(subdivide, int) or subdivide < 1:
+        raise ValueError(f"subdivide: expected a positive int, got {subdivide!r}")
+    if subdivide > 1:
+        f = subdivide
+        fine = jnp.repeat(jnp.repeat(jnp.asarray(grid, bool), f, 0), f, 1)
+        pts, length, ok = grid_route(fine, start * f, goal * f, max_steps, moves=moves)
+        # Back to cells; the ends exactly (start * f / f need not round-trip in floats).
+        at_goal = jnp.all(pts == goal * f, axis=-1, keepdims=True)
+        pts = jnp.where(at_goal, goal, pts / f).at[0].set(jnp.where(at_goal[0], goal, start))
+        return pts, length / f, ok
     h, w = grid.shape
     goal_rc = cell_of(goal, h, w)
     start_rc = jnp.stack(cell_of(start, h, w))

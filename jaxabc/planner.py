@@ -159,8 +159,9 @@ class Config:
         has ``K + 2`` rows. Under your own ``jax.vmap``/``jit`` of :func:`solve`, ``K``
         cannot depend on traced scenes: size the config first with :func:`size_config`.
       seed_window: route steps that one seed chord may span (string pulling of the grid
-        route); ``None``: 16 for an integer ``waypoints``; for ``"auto"``, the map's larger
-        side within ``[16, 64]`` (:func:`auto_window`).
+        route; on half cells, see :data:`SEED_HALF_CELLS_UPTO`, a step is half a cell);
+        ``None``: 16 for an integer ``waypoints``; for ``"auto"``, the map's larger side
+        within ``[16, 64]`` (:func:`auto_window`).
       seed_tighten: rounds of :func:`jaxabc.gridsearch.tighten` on the string-pulled seed
         (its anchors slide towards the obstacle corners); ``None``: 0 for an integer
         ``waypoints`` (the seed as before), :data:`SEED_TIGHTEN_ROUNDS` for ``"auto"``.
@@ -436,7 +437,8 @@ class Result(NamedTuple):
     #                      after it (the polished one or the cheapest certified clear), so it
     #                      can be lower (the polish) or higher (the best was not clear)
     evaluations: jax.Array  # () int32, cost evaluations the colony counted
-    grid_length: jax.Array  # () 8-connected seed route length cell-to-cell (inf: unreachable);
+    grid_length: jax.Array  # () 8-connected seed route length cell-to-cell (inf: unreachable;
+    #                          on half cells, see SEED_HALF_CELLS_UPTO);
     #                          the shortest route, or the fastest (cheapest) one under a current
     #                          for objective "time" ("energy")
     travel_time: jax.Array  # () time to sail `path` under the current (inf: a stretch fails)
@@ -509,6 +511,20 @@ def _seed_mode(cfg: Config, still: bool) -> str:
 # there (median 1.034 of the any-angle optimum; 1.025 with the 16-move field). On the
 # 20x20 and 32x32 maps the octile route serves, and their results stay as they were.
 SEED_MOVES16_FROM = 32
+# ... and maps of at most this many cells search that field on half cells
+# (gridsearch.grid_route(..., subdivide=2)): in passages two cells wide the lattice of cell
+# centres overstates a slanting way by up to 16 %, and on benchmarks/generated_maps.py
+# --seed 6, maze-w2-64, most routes took a straight corridor where the shorter way zigzags
+# (median 1.033 of the any-angle optimum; 1.020 on half cells). The half-cell search about
+# doubles the sizing time (seed route and anchors); larger maps keep the cell lattice (on
+# 256x256 maps it would cost more than the rest of the solve).
+SEED_HALF_CELLS_UPTO = 128 * 128
+
+
+def _seed_subdivide(shape) -> int:
+    """Sub-cells per cell side of the length seed's lattice (see above)."""
+    h, w = shape
+    return 2 if SEED_MOVES16_FROM < max(h, w) and h * w <= SEED_HALF_CELLS_UPTO else 1
 
 
 def _seed_route(scene: Scene, mode: str, max_crab):
@@ -518,7 +534,9 @@ def _seed_route(scene: Scene, mode: str, max_crab):
     h, w = scene.shape
     if mode == "length":
         moves = 16 if max(h, w) > SEED_MOVES16_FROM else 8
-        return gridsearch.grid_route(scene.grid, scene.start, scene.goal, h * w, moves=moves)
+        f = _seed_subdivide(scene.shape)
+        return gridsearch.grid_route(scene.grid, scene.start, scene.goal, f * f * h * w,
+                                     moves=moves, subdivide=f)
     # 16 moves: with only 8 headings a gentle detour to a current costs up to 8 % too much
     # length and is missed; the knight moves bring that down to under 3 %.
     cost = currents.move_costs(scene, mode, max_crab=max_crab, neighbours=SEED_NEIGHBOURS)

@@ -98,6 +98,10 @@ def _serpentine():
 
 def test_a_polished_polygon_just_inside_the_margin_is_blended_with_a_clear_one(monkeypatch):
     scene = _serpentine()
+    # Seeded from the route over cell centres, whose polished polygon ends just inside the
+    # margin here (from half cells, the default on this 40x40 map, the colony's own polygon
+    # is already certified and as short as the blend).
+    monkeypatch.setattr(jaxabc.planner, "SEED_HALF_CELLS_UPTO", 0)
     key = jax.random.key(0)
     grid = np.asarray(scene.grid)
     lengths = {}

@@ -706,6 +706,110 @@ def test_grid_route_with_16_moves_takes_the_side_shorter_at_any_angle():
                                                         rel=1e-5)
 
 
+# A 40x40 maze with corridors two cells wide (from benchmarks/generated_maps.py's generator):
+# from S the way to G that is shorter at any angle slants through the corridors round the
+# wall block north of S; the lattice of cell centres cannot slant there and goes round.
+_ZIGZAG = """
+########################################
+#........#...........#.................#
+#........#...........#.................#
+#..#######..####..#..#..#..##########..#
+#..#........#..#..#.....#.....#.....#..#
+#..#........#..#..#.....#.....#.....#..#
+#..#..#######..#..#..#######..#..####..#
+#.....#........#..#...........#........#
+#.....#........#..#...........#........#
+#..####..#..#..#..###################..#
+#..#.....#..#..#....................#..#
+#..#.....#..#..#....................#..#
+#..#..####..######################..####
+#..#.....#..#....................#.....#
+#..#.....#..#....................#.....#
+#..#######..#..#..#############..####..#
+#........#.....#.....#.....#........#..#
+#........#.....#.....#.....#........#..#
+#..####..#######..#..#..#..#..#######..#
+#.....#........#..#.....#..#.....#.....#
+#.....#........#..#.....#..#.....#.....#
+#..#..#######..##########..####..#..#..#
+#..#.....#.................#.....#..#..#
+#..#.....#G................#.....#..#..#
+#..####..#..####..####..##########..#..#
+#..#..#.....#..#....................#..#
+#..#..#.....#..#....................#..#
+#..#..#######..#..#..#..#############..#
+#.....#........#..#..#..#........#.....#
+#.....#........#..#..#..#........#.....#
+####..####..#..#..#..#..####..####..####
+#..#.....#..#.....#..#.....#..#.....#..#
+#..#.....#..#.....#..#.....#..#.....#..#
+#..####..##########..####..#..#..####..#
+#.....#..#..............#..#..#..#.....#
+#..S..#..#..............#..#..#..#.....#
+#..#..#..#..#######..#..#..#..#..####..#
+#...........#...........#..#...........#
+#...........#...........#..#...........#
+########################################
+"""
+
+
+def _art(art):
+    rows = art.strip().splitlines()
+    grid = np.array([[ch == "#" for ch in row] for row in rows])
+    at = {ch: next((r, row.index(ch)) for r, row in enumerate(rows) if ch in row) for ch in "SG"}
+    return grid, at["S"], at["G"]
+
+
+def _best_along(grid, pts, s_xy, g_xy):
+    """The any-angle optimum (keeping a 0.1 margin) among the cells the route ``pts`` visits
+    and their 8 neighbours, every other cell blocked: the best way in the route's corridors."""
+    h, w = grid.shape
+    keep = np.zeros_like(grid)
+    cells = np.array([ref.xy_to_cell(grid.shape, *p) for p in pts])
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            keep[np.clip(cells[:, 0] + dr, 0, h - 1), np.clip(cells[:, 1] + dc, 0, w - 1)] = True
+    return ref.any_angle_shortest(grid | ~keep, s_xy, g_xy, eps=0.1, push=0.1001)
+
+
+def test_grid_route_on_half_cells_slants_through_narrow_corridors():
+    """In corridors two cells wide the 16-move route over cell centres goes the long way
+    (its corridors allow no way within 2 % of the any-angle optimum, by the reference); on
+    half cells (``subdivide=2``) it takes the corridors of the optimum. Both are routes of
+    8-connected (sub-)cell moves on free cells, with exact ends, whose length is that of
+    their moves in cells."""
+    g, s_rc, g_rc = _art(_ZIGZAG)
+    s_xy, g_xy = ref.cell_centre(g.shape, *s_rc), ref.cell_centre(g.shape, *g_rc)
+    best = ref.any_angle_shortest(g, s_xy, g_xy, eps=0.1, push=0.1001)
+    route = jax.jit(jaxabc.gridsearch.grid_route, static_argnums=(3, 4, 5))
+    along = {}
+    for f in (1, 2):
+        pts, length, ok = route(g, jnp.asarray(s_xy, jnp.float32), jnp.asarray(g_xy, jnp.float32),
+                                f * f * g.size, 16, f)
+        pts = np.asarray(pts, np.float64)
+        assert bool(ok) and np.all(pts[-1] == g_xy) and np.all(pts[0] == s_xy)
+        # The route's ends are the start and the goal; its length runs between the centres
+        # of their sub-cells.
+        def centre(p, f=f):
+            return (np.floor(np.asarray(p) * f) + 0.5) / f
+
+        walked = np.where(np.all(pts == g_xy, axis=1)[:, None], centre(g_xy), pts)
+        walked[0] = centre(s_xy)
+        steps = np.diff(walked, axis=0)
+        assert np.all(np.abs(steps) <= 1 / f + 1e-6)  # (sub-)cell moves, or staying put
+        assert float(length) == pytest.approx(np.linalg.norm(steps, axis=1).sum(), rel=1e-5)
+        assert ref.polyline_clearance(g, pts) > 0
+        along[f] = _best_along(g, pts, s_xy, g_xy) / best
+    assert along[1] > 1.02 and along[2] < 1.001, along
+    # The planner seeds a map of this size (above 32, at most SEED_HALF_CELLS_UPTO cells) from
+    # the half-cell route.
+    scene = jaxabc.Scene.from_grid(g, s_xy, g_xy)
+    seed = jax.jit(lambda sc: jaxabc.planner._seed_route(sc, "length", 1.0)[0])(scene)
+    assert _best_along(g, np.asarray(seed, np.float64), s_xy, g_xy) / best < 1.001
+    with pytest.raises(ValueError, match="subdivide"):
+        jaxabc.gridsearch.grid_route(g, jnp.asarray(s_xy), jnp.asarray(g_xy), 10, subdivide=0)
+
+
 def test_route_walk_stops_pads_and_truncates():
     """The walk stops at the goal and pads with it; a short ``max_steps`` truncates the same
     route; an unreachable goal leaves the route at the start (checked against a Dijkstra)."""
