@@ -200,24 +200,39 @@ def _relax(d0, down, up, east, west, start_rc=None, knights: bool = False):
     return jax.lax.while_loop(lambda c: c[1], body, (d0, jnp.asarray(True)))[0]
 
 
-def narrow_cells(grid):
+def narrow_cells(grid, width: int = 1):
     """``(H, W)`` bool: the free cells of one-cell corridors, whose two neighbours across
-    (north and south, or west and east) are both blocked or off the map.
+    (north and south, or west and east) are both blocked or off the map; with ``width=2``,
+    of corridors one or two cells wide (blocked or off the map across within two cells).
 
-    A disc centred in such a cell leaves ``0.5`` cells of water on either side, so a vehicle
-    that keeps a margin from the walls cannot pass a mover there whose radius (plus a safety
-    buffer) is more than ``0.5 - margin``.
+    A disc centred in a cell of a one-cell corridor leaves ``0.5`` cells of water on either
+    side, so a vehicle that keeps a margin from the walls cannot pass a mover there whose
+    radius (plus a safety buffer) is more than ``0.5 - margin``.
 
     Examples:
       >>> import numpy as np
       >>> g = np.zeros((3, 5), bool); g[0, 1:4] = True; g[2, 1:4] = True
       >>> narrow_cells(g).astype(int)[1].tolist()  # the corridor between the two walls
       [0, 1, 1, 1, 0]
+      >>> g = np.zeros((4, 3), bool); g[0] = g[3] = True  # rows 1-2: two cells wide
+      >>> narrow_cells(g, 2).astype(int)[:, 1].tolist(), bool(narrow_cells(g).any())
+      ([0, 1, 1, 0], False)
     """
+    if width not in (1, 2):
+        raise ValueError(f"width: expected 1 or 2, got {width!r}")
     grid = jnp.asarray(grid, bool)
-    b = jnp.pad(grid, 1, constant_values=True)
-    n, s, w, e = b[:-2, 1:-1], b[2:, 1:-1], b[1:-1, :-2], b[1:-1, 2:]
-    return ~grid & ((n & s) | (w & e))
+    h, w = grid.shape
+    b = jnp.pad(grid, 2, constant_values=True)
+
+    def at(dr, dc):
+        return b[2 + dr:2 + dr + h, 2 + dc:2 + dc + w]
+
+    n, s, we, e = at(-1, 0), at(1, 0), at(0, -1), at(0, 1)
+    if width == 1:
+        return ~grid & ((n & s) | (we & e))
+    rows = (n & (s | at(2, 0))) | (s & at(-2, 0))
+    cols = (we & (e | at(0, 2))) | (e & at(0, -2))
+    return ~grid & (rows | cols)
 
 
 def flood_fill(seed, allowed):

@@ -438,7 +438,7 @@ class Result(NamedTuple):
     #                      can be lower (the polish) or higher (the best was not clear)
     evaluations: jax.Array  # () int32, cost evaluations the colony counted
     grid_length: jax.Array  # () 8-connected seed route length cell-to-cell (inf: unreachable;
-    #                          on half cells, see SEED_HALF_CELLS_UPTO);
+    #                          on half cells where SEED_HALF_CELLS_UPTO says);
     #                          the shortest route, or the fastest (cheapest) one under a current
     #                          for objective "time" ("energy")
     travel_time: jax.Array  # () time to sail `path` under the current (inf: a stretch fails)
@@ -511,18 +511,21 @@ def _seed_mode(cfg: Config, still: bool) -> str:
 # there (median 1.034 of the any-angle optimum; 1.025 with the 16-move field). On the
 # 20x20 and 32x32 maps the octile route serves, and their results stay as they were.
 SEED_MOVES16_FROM = 32
-# ... and maps of at most this many cells search that field on half cells
-# (gridsearch.grid_route(..., subdivide=2)): in passages two cells wide the lattice of cell
-# centres overstates a slanting way by up to 16 %, and on benchmarks/generated_maps.py
-# --seed 6, maze-w2-64, most routes took a straight corridor where the shorter way zigzags
-# (median 1.033 of the any-angle optimum; 1.020 on half cells). The half-cell search about
-# doubles the sizing time (seed route and anchors); larger maps keep the cell lattice (on
-# 256x256 maps it would cost more than the rest of the solve).
+# ... and maps of at most this many cells with a corridor one or two cells wide
+# (gridsearch.narrow_cells(grid, 2)) search that field on half cells
+# (gridsearch.grid_route(..., subdivide=2)): in such corridors the lattice of cell centres
+# overstates a slanting way by up to 16 %, and on benchmarks/generated_maps.py --seed 6,
+# maze-w2-64, most routes took a straight corridor where the shorter way zigzags (median
+# 1.033 of the any-angle optimum; 1.020 on half cells). The half-cell search about doubles
+# the sizing time (seed route and anchors), for nothing where every corridor is wider (the
+# same lattice, finer), so those maps keep the cell lattice; so do larger maps (on 256x256
+# maps the half-cell search would cost more than the rest of the solve).
 SEED_HALF_CELLS_UPTO = 128 * 128
 
 
 def _seed_subdivide(shape) -> int:
-    """Sub-cells per cell side of the length seed's lattice (see above)."""
+    """Sub-cells per cell side of the length seed's lattice on maps with narrow corridors
+    (see above; 1: never)."""
     h, w = shape
     return 2 if SEED_MOVES16_FROM < max(h, w) and h * w <= SEED_HALF_CELLS_UPTO else 1
 
@@ -535,8 +538,17 @@ def _seed_route(scene: Scene, mode: str, max_crab):
     if mode == "length":
         moves = 16 if max(h, w) > SEED_MOVES16_FROM else 8
         f = _seed_subdivide(scene.shape)
-        return gridsearch.grid_route(scene.grid, scene.start, scene.goal, f * f * h * w,
-                                     moves=moves, subdivide=f)
+
+        def route(sub):
+            return gridsearch.grid_route(scene.grid, scene.start, scene.goal, f * f * h * w,
+                                         moves=moves, subdivide=sub)
+
+        if f == 1:
+            return route(1)
+        # One branch runs per scene where the scenes are searched one by one (solve,
+        # solve_batch); under a vmap of your own both do.
+        narrow = jnp.any(gridsearch.narrow_cells(scene.grid, 2))
+        return jax.lax.cond(narrow, lambda: route(f), lambda: route(1))
     # 16 moves: with only 8 headings a gentle detour to a current costs up to 8 % too much
     # length and is missed; the knight moves bring that down to under 3 %.
     cost = currents.move_costs(scene, mode, max_crab=max_crab, neighbours=SEED_NEIGHBOURS)

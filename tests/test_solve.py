@@ -801,11 +801,20 @@ def test_grid_route_on_half_cells_slants_through_narrow_corridors():
         assert ref.polyline_clearance(g, pts) > 0
         along[f] = _best_along(g, pts, s_xy, g_xy) / best
     assert along[1] > 1.02 and along[2] < 1.001, along
-    # The planner seeds a map of this size (above 32, at most SEED_HALF_CELLS_UPTO cells) from
-    # the half-cell route.
-    scene = jaxabc.Scene.from_grid(g, s_xy, g_xy)
-    seed = jax.jit(lambda sc: jaxabc.planner._seed_route(sc, "length", 1.0)[0])(scene)
-    assert _best_along(g, np.asarray(seed, np.float64), s_xy, g_xy) / best < 1.001
+    # The planner seeds a map of this size (above 32, at most SEED_HALF_CELLS_UPTO cells) with
+    # corridors two cells wide from the half-cell route; the same maze drawn twice as large
+    # (corridors four cells wide) from the route over cell centres.
+    seed = jax.jit(lambda sc: jaxabc.planner._seed_route(sc, "length", 1.0)[0])
+    pts = np.asarray(seed(jaxabc.Scene.from_grid(g, s_xy, g_xy)), np.float64)
+    assert _best_along(g, pts, s_xy, g_xy) / best < 1.001
+    inner = pts[1:][~np.all(pts[1:] == g_xy, axis=1)]
+    assert np.all(np.abs(inner % 1 - 0.5) == 0.25)  # sub-cell centres
+    big = np.repeat(np.repeat(g, 2, 0), 2, 1)
+    assert big.size <= jaxabc.planner.SEED_HALF_CELLS_UPTO
+    ends = [np.asarray(p) * 2 - 0.5 for p in (s_xy, g_xy)]
+    pts = np.asarray(seed(jaxabc.Scene.from_grid(big, *ends)), np.float64)
+    assert len(pts) == 4 * big.size + 1  # padded to the half-cell route's length
+    assert np.all(pts % 1 == 0.5)  # cell centres (the ends among them)
     with pytest.raises(ValueError, match="subdivide"):
         jaxabc.gridsearch.grid_route(g, jnp.asarray(s_xy), jnp.asarray(g_xy), 10, subdivide=0)
 
@@ -1061,14 +1070,39 @@ def _bfs_numpy(seed_rc, allowed):
     return seen
 
 
+def _run_lengths(grid):
+    """``(H, W, 2)``: the length of the run of free cells through each free cell along its
+    column and along its row (0 where blocked), by explicit loops."""
+    h, w = grid.shape
+    out = np.zeros((h, w, 2), int)
+    for r in range(h):
+        for c in range(w):
+            if grid[r, c]:
+                continue
+            for axis, (dr, dc) in enumerate(((1, 0), (0, 1))):
+                n = 1
+                for sign in (-1, 1):
+                    rr, cc = r + sign * dr, c + sign * dc
+                    while 0 <= rr < h and 0 <= cc < w and not grid[rr, cc]:
+                        n, rr, cc = n + 1, rr + sign * dr, cc + sign * dc
+                out[r, c, axis] = n
+    return out
+
+
 def test_narrow_cells_and_flood_fill_against_numpy():
     rng = np.random.default_rng(3)
-    narrow = jax.jit(jaxabc.gridsearch.narrow_cells)
+    narrow = jax.jit(jaxabc.gridsearch.narrow_cells, static_argnums=1)
     flood = jax.jit(jaxabc.gridsearch.flood_fill)
     for density in (0.2, 0.35, 0.5):
         g = rng.random((9, 11)) < density
         want = _narrow_numpy(g)
-        np.testing.assert_array_equal(np.asarray(narrow(g)), want)
+        np.testing.assert_array_equal(np.asarray(narrow(g, 1)), want)
+        # Corridors up to two cells wide: a free run of at most 2 along a column or a row.
+        runs = _run_lengths(g)
+        np.testing.assert_array_equal(~g & (runs.min(-1) == 1), want)
+        wide2 = ~g & (runs.min(-1) <= 2)
+        np.testing.assert_array_equal(np.asarray(narrow(g, 2)), wide2)
+        assert np.any(wide2 & ~want)
         for rc in [tuple(int(v) for v in x) for x in rng.integers(0, (9, 11), (3, 2))]:
             seed = np.zeros(g.shape, bool)
             seed[rc] = True
