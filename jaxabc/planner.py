@@ -545,8 +545,9 @@ def _seed_route(scene: Scene, mode: str, max_crab):
 
         if f == 1:
             return route(1)
-        # One branch runs per scene where the scenes are searched one by one (solve,
-        # solve_batch); under a vmap of your own both do.
+        # One branch runs where the scenes are searched one by one (the sizing of
+        # waypoints="auto", whose routes solve and solve_batch then use); under a vmap (an
+        # integer waypoints in solve_batch, or a vmap of your own) both do.
         narrow = jnp.any(gridsearch.narrow_cells(scene.grid, 2))
         return jax.lax.cond(narrow, lambda: route(f), lambda: route(1))
     # 16 moves: with only 8 headings a gentle detour to a current costs up to 8 % too much

@@ -815,6 +815,14 @@ def test_grid_route_on_half_cells_slants_through_narrow_corridors():
     pts = np.asarray(seed(jaxabc.Scene.from_grid(big, *ends)), np.float64)
     assert len(pts) == 4 * big.size + 1  # padded to the half-cell route's length
     assert np.all(pts % 1 == 0.5)  # cell centres (the ends among them)
+    # Under a vmap each scene still gets its own lattice: the maze half cells, the open map
+    # of the same size cell centres.
+    both = jaxabc.stack_scenes([jaxabc.Scene.from_grid(g, s_xy, g_xy),
+                                jaxabc.Scene.from_grid(np.zeros_like(g), s_xy, g_xy)])
+    pts = np.asarray(jax.jit(jax.vmap(seed))(both), np.float64)
+    np.testing.assert_array_equal(pts[0], np.asarray(seed(jaxabc.Scene.from_grid(g, s_xy, g_xy))))
+    open_pts = pts[1][1:][~np.all(pts[1][1:] == g_xy, axis=1)]
+    assert len(open_pts) > 10 and np.all(open_pts % 1 == 0.5)
     with pytest.raises(ValueError, match="subdivide"):
         jaxabc.gridsearch.grid_route(g, jnp.asarray(s_xy), jnp.asarray(g_xy), 10, subdivide=0)
 
