@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import functools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -166,14 +167,13 @@ def curve(poly, spread, mode: str, *, order: int = 4, samples: int = 8):
 
 
 def num_points(num_corners: int, mode: str, *, order: int = 4, samples: int = 8) -> int:
-    """``M``, the number of points of :func:`curve`'s path for ``K = num_corners``."""
-    if mode == "none":
-        return num_corners + 2
-    if mode == "bezier":
-        return 2 + num_corners * (samples + 1)
-    if mode == "bspline":
-        return (2 * (order - 1) + _slots(order) * num_corners - order + 1) * samples + 1
-    raise ValueError(f"smooth: unknown mode {mode!r}; choose one of {MODES}")
+    """``M``, the number of points of :func:`curve`'s path for ``K = num_corners`` (from
+    :func:`curve` itself, traced for its shape only)."""
+    poly = jax.ShapeDtypeStruct((num_corners + 2, 2), jnp.float32)
+    spread = jax.ShapeDtypeStruct((num_corners,), jnp.float32)
+    out = jax.eval_shape(lambda p, f: curve(p, f, mode, order=order, samples=samples), poly,
+                         spread)
+    return out.shape[0]
 
 
 def owners(num_corners: int, mode: str, *, order: int = 4, samples: int = 8) -> np.ndarray:
