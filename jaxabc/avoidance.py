@@ -47,10 +47,14 @@ possible). The paper's rules use only the times to the conflict point,
 which cannot see a mover that is already on the vehicle's line, a bend of the path ahead, or a
 random walker that turns; the check covers all three.
 
-**Patience.** A vehicle that has made no progress along its path for ``patience`` while only
-trapped movers (whose motion is known) are near stops listening to the paper's rule about them
-and accepts ``patient_buffer`` instead of ``buffer``: a mover shuttling in the only passage
-otherwise held it up for ever.
+**Patience.** A vehicle that has made no progress along its path for ``patience`` while a
+trapped mover (whose motion is known, to the step: it is held for a step at each turn) is near
+stops listening to the paper's rule about the trapped movers, has to keep only
+``patient_buffer`` from them (``buffer`` from every other mover), and predicts at
+``patient_samples`` instants instead of ``samples``: a mover shuttling in the only passage
+otherwise held it up for ever. It stays patient, its progress not counted, until no trapped
+mover is near, so that it does not fall back to the coarser prediction and the larger buffer
+half-way past.
 
 **Corridor.** Stepping aside never leaves the static margin: for each arc length along the
 path the largest clear offset to either side is tabulated once per path, and the vehicle's
@@ -104,15 +108,23 @@ class AvoidParams(NamedTuple):
     bounce: bool = False  # with worst_case: constant-velocity movers are predicted reversing
     #                       at obstacles as they do (default: straight on; on the tuning
     #                       scenes the exact prediction made the vehicle wait longer)
-    bounce_step: float = 0.1  # time step of that prediction (the simulation's dt: exact)
+    bounce_step: float = 0.1  # time step of that prediction, and how long a trapped mover
+    #                           is predicted to be held where it turns (the simulation's dt:
+    #                           exact)
     compass: bool = True  # with worst_case: a walker moves along the four compass directions,
     #                       so where it can be is a square turned 45 degrees (|dx| + |dy| <=
     #                       speed * t), not the disc of radius speed * t (False)
     patience: float = 3.0  # after this long without progress along the path (PROGRESS), with
-    #                        only trapped movers near, the paper's rule no longer sees them:
-    #                        the prediction alone decides how to pass them (inf: never) ...
+    #                        a trapped mover near, the paper's rule no longer sees the trapped
+    #                        movers: the prediction alone decides how to pass them (inf:
+    #                        never) ...
     patient_buffer: float = 0.02  # ... keeping this much instead of buffer (their motion is
-    #                               known: jaxabc.movers.trapped)
+    #                               known: jaxabc.movers.trapped) ...
+    patient_samples: int = 61  # ... and predicting at this many instants over the horizon
+    #                            (0: samples). Between two instants the bound gives away up
+    #                            to half of what both parties move, about 0.2 cells with 13
+    #                            samples: more than a pass by a mover that all but fills a
+    #                            passage leaves (tuning seeds 540 and 1113)
 
 
 class Rollout(NamedTuple):
@@ -305,12 +317,27 @@ def separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams)
     return reduce(_approach(qx, qy, tau_np, tau, track, movers, params))
 
 
-def _split_separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams):
+def _split_separations(track, vehicle: Vehicle, movers: MoverView, params: AvoidParams,
+                       patient=False, index=None):
     """``(separations, the same over the constant-velocity movers alone)``, from one
-    prediction (each action's best way out taken for each on its own)."""
-    tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params)
-    both = _approach(qx, qy, tau_np, tau, track, movers, params, split=True)
-    return reduce(both[0]), reduce(both[1])
+    prediction: each action's best way out from all the movers, and from the
+    constant-velocity ones on their own. A ``patient`` vehicle (:func:`_patient`) has to keep
+    only ``patient_buffer`` from the trapped movers, so their separation counts ``buffer -
+    patient_buffer`` more (per mover, before the best way out is taken). With ``index`` (as
+    :func:`separation_of`) two ``()`` values for that action alone."""
+    if index is None:
+        tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params)
+    else:
+        _, ks, sides = _actions(params)
+        tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params, jnp.asarray(ks)[index],
+                                              jnp.asarray(sides)[index])
+    bonus = None
+    if movers.shuttle is not None:
+        trapped = _shuttling(movers.shuttle) & ~movers.walk
+        bonus = jnp.where(trapped & patient, params.buffer - params.patient_buffer, 0.0)
+    got = _approach(qx, qy, tau_np, tau, track, movers, params, groups=(None, ~movers.walk),
+                    bonus=bonus)
+    return tuple(reduce(g) if index is None else reduce(g)[0] for g in got)
 
 
 def separation_of(track, vehicle: Vehicle, movers: MoverView, index, params: AvoidParams):
@@ -407,13 +434,14 @@ def _take(x, idx):
 
 
 def _approach(qx, qy, tau_np, tau, track, movers: MoverView, params: AvoidParams,
-              split: bool = False):
+              groups=None, bonus=None):
     """Worst approach (minus radius) of the movers to the vehicle's predicted positions
-    ``qx, qy`` (``(n_tau, P)``) over the samples and between them (:func:`separations`).
+    ``qx, qy`` (``(n_tau, P)``) over the samples and between them (:func:`separations`),
+    each mover's plus its ``bonus`` (``(M,)``, default 0).
 
     Returns:
-      ``(P,)`` (``inf`` with no live mover); with ``split``, ``((P,), (P,))``: that and the
-      worst approach of the constant-velocity movers alone.
+      ``(P,)`` (``inf`` with no live mover); with ``groups`` (a tuple of ``(M,)`` masks, None
+      for all), a tuple of ``(P,)``: the worst approach of each group's movers.
     """
     m, vm, radius, live = movers.pos, movers.vel, movers.radius, movers.live
     walk, speed = movers.walk, movers.speed
@@ -453,7 +481,8 @@ def _approach(qx, qy, tau_np, tau, track, movers: MoverView, params: AvoidParams
             # A trapped mover turns back at the ends of its short segment within a few
             # steps: predicted moving on along its line, it seemed to clear a passage that it
             # was about to sweep again (collisions on the tuning scenes).
-            sx, sy, on = _shuttle_centres(m, vm, movers.shuttle, tau)
+            sx, sy, on = _shuttle_centres(m, vm, movers.shuttle, tau,
+                                          params.bounce_step)
             cxt = jnp.where(on[None, :, None], sx[:, :, None], cxt)
             cyt = jnp.where(on[None, :, None], sy[:, :, None], cyt)
     dx = qx[:, None] - cxt
@@ -469,9 +498,15 @@ def _approach(qx, qy, tau_np, tau, track, movers: MoverView, params: AvoidParams
     between = 0.5 * (sep[1:] + sep[:-1] - dq - dm)
     sep = jnp.minimum(_lead_min(sep), _lead_min(between))  # (M*H, A*F)
     sep = jnp.where(ok[col], sep, jnp.inf)
-    if split:
-        cv = ~walk if params.worst_case else jnp.repeat(~walk, 5)
-        return _lead_min(sep), _lead_min(jnp.where(cv[col], sep, jnp.inf))
+
+    def per_hypothesis(a):  # (M,) -> (M * H, 1)
+        return (a if params.worst_case else jnp.repeat(a, 5))[col]
+
+    if bonus is not None:
+        sep = sep + per_hypothesis(bonus)
+    if groups is not None:
+        return tuple(_lead_min(sep if g is None else jnp.where(per_hypothesis(g), sep, jnp.inf))
+                     for g in groups)
     return _lead_min(sep)
 
 
@@ -488,12 +523,13 @@ def _shuttling(ends):
     return jnp.all(jnp.isfinite(ends), (1, 2))
 
 
-def _shuttle_centres(m, vm, ends, tau):
+def _shuttle_centres(m, vm, ends, tau, hold=0.0):
     """Where trapped movers are at times ``tau`` (``(n,)``, from now) as they shuttle between
     the ends of their segments (``ends (M, 2, 2)``, NaN for movers that are not trapped) at
-    their speed: a triangle wave along the segment, from the mover's place and heading now
-    (to within a step of the simulation: :func:`jaxabc.movers.advance` holds a mover for a
-    step where it turns).
+    their speed, from the mover's place and heading now. :func:`jaxabc.movers.advance` holds a
+    mover for one step where it turns (it reverses instead of moving): ``hold``, the
+    simulation's time step, is spent at each end (0: a triangle wave, which drifts by a step
+    per turn).
 
     Returns:
       ``(x, y, trapped)``: ``(n, M)`` each, and ``(M,)`` bool.
@@ -507,9 +543,15 @@ def _shuttle_centres(m, vm, ends, tau):
     e = seg / jnp.maximum(length, 1e-9)[:, None]
     s0 = jnp.clip(jnp.sum((m - a) * e, -1), 0.0, length)  # (M,) where it is on the segment
     v = jnp.sum(vm * e, -1)  # signed speed along the segment
-    period = 2.0 * jnp.maximum(length, 1e-9)
-    u = jnp.mod(s0[None] + v[None] * tau[:, None], period[None])  # (n, M), unfolded
-    s = jnp.where(u > length[None], period[None] - u, u)
+    speed = jnp.maximum(jnp.abs(v), 1e-9)
+    # Phase in time: a -> b over [0, T), held at b over [T, T + hold), b -> a, held at a.
+    t_run = length / speed
+    phase0 = jnp.where(v >= 0, s0 / speed, t_run + hold + (length - s0) / speed)
+    u = jnp.mod(phase0[None] + tau[:, None], 2.0 * (t_run + hold)[None])  # (n, M)
+    back = u - t_run[None] - hold
+    s = jnp.where(u < t_run[None], u * speed[None],
+                  jnp.where(back < 0.0, length[None],
+                            jnp.clip(length[None] - back * speed[None], 0.0, length[None])))
     s = jnp.where(length[None] > 1e-6, s, 0.0)
     x = a[None, :, 0] + s * e[None, :, 0]
     y = a[None, :, 1] + s * e[None, :, 1]
@@ -615,14 +657,28 @@ def near_mask(obs: Observation, params: AvoidParams):
 
 def _patient(mv: MoverView, p, params: AvoidParams, waited):
     """``()`` bool: the vehicle at ``p`` has ``waited`` (time without progress along the path,
-    :class:`Observation`) longer than ``patience``, and every live mover within
-    ``safe_distance`` is trapped (``mv.shuttle``: its motion is known). False when ``waited``
-    or ``mv.shuttle`` is None."""
+    :class:`Observation`) longer than ``patience``, and a live trapped mover (``mv.shuttle``:
+    its motion is known) is within ``safe_distance``. False when ``waited`` or ``mv.shuttle``
+    is None. While it is patient its progress does not count (:func:`step`), so it stays
+    patient until no trapped mover is near."""
     if waited is None or mv.shuttle is None:
         return jnp.asarray(False)
     d = jnp.sqrt(jnp.sum((mv.pos - p) ** 2, -1))
-    others = mv.live & ~_shuttling(mv.shuttle) & (d < params.safe_distance)
-    return (waited > params.patience) & ~jnp.any(others)
+    trapped = mv.live & _shuttling(mv.shuttle) & (d < params.safe_distance)
+    return (waited > params.patience) & jnp.any(trapped)
+
+
+def _patient_params(params: AvoidParams) -> AvoidParams:
+    """The numbers a patient vehicle (:func:`_patient`) predicts with: ``patient_samples``
+    time samples instead of ``samples`` (``params`` itself when they are the same or
+    ``patient_samples`` is 0)."""
+    n = params.patient_samples
+    return params if n in (0, params.samples) else params._replace(samples=n)
+
+
+def _is_patient(obs: Observation, params: AvoidParams):
+    """``()`` bool: the vehicle of ``obs`` is patient (:func:`_patient`)."""
+    return _patient(obs.movers, obs.vehicle.p, params, obs.waited)
 
 
 def _rule_live(mv: MoverView, p, params: AvoidParams, patient=False):
@@ -645,18 +701,17 @@ def _rule_live(mv: MoverView, p, params: AvoidParams, patient=False):
 
 def _paper_rule(obs: Observation, params: AvoidParams):
     """The paper's rule (:func:`decide`) for an observation, seeing the movers of
-    :func:`_rule_live`, and the predicted separation that counts as safe at this step:
-    ``buffer``, or ``patient_buffer`` when the vehicle is patient (:func:`_patient`).
+    :func:`_rule_live`, and whether the vehicle is patient (:func:`_patient`).
 
     Returns:
-      ``(rule, side, buffer)``.
+      ``(rule, side, patient)``.
     """
     veh, mv = obs.vehicle, obs.movers
     patient = _patient(mv, veh.p, params, obs.waited)
     rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius,
                         _rule_live(mv, veh.p, params, patient), obs.room_left,
                         obs.room_right, params)
-    return rule, side, jnp.where(patient, params.patient_buffer, params.buffer)
+    return rule, side, patient
 
 
 def choose(obs: Observation, track, params: AvoidParams) -> Action:
@@ -668,13 +723,15 @@ def choose(obs: Observation, track, params: AvoidParams) -> Action:
     broken towards more separation, staying on the track, and the previous step's action, so
     the vehicle sticks to a manoeuvre instead of dithering); if none does, the one with the
     largest predicted separation. The code of the action taken is what the rollout records.
-    A patient vehicle (:func:`_patient`) counts ``patient_buffer`` instead of ``buffer``, and
-    its rule does not see the trapped movers (:func:`_rule_live`).
+    A patient vehicle (:func:`_patient`) has to keep only ``patient_buffer`` from the
+    trapped movers (``buffer`` from the others, :func:`_split_separations`), and its rule
+    does not see the trapped movers (:func:`_rule_live`).
     """
     veh, mv = obs.vehicle, obs.movers
-    rule, side, buffer = _paper_rule(obs, params)
+    rule, side, patient = _paper_rule(obs, params)
+    buffer = params.buffer
     near = near_mask(obs, params)
-    sep, sep_cv = _split_separations(track, veh, mv._replace(live=near), params)
+    sep, sep_cv = _split_separations(track, veh, mv._replace(live=near), params, patient)
     codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
     default_k = _action_factor(codes, params)
     match = (codes == rule) & (ks == default_k) & (sides == jnp.where(rule == ASIDE, side, 0.0))
@@ -704,17 +761,18 @@ def rule_check(obs: Observation, track, params: AvoidParams):
       otherwise :func:`choose` has to weigh every candidate action.
     """
     veh, mv = obs.vehicle, obs.movers
-    rule, side, buffer = _paper_rule(obs, params)
+    rule, side, patient = _paper_rule(obs, params)
     side = jnp.where(rule == ASIDE, side, 0.0)
     codes, ks, sides = (jnp.asarray(a) for a in _actions(params))
     # The one candidate action with the rule's code, default speed factor and side.
     match = (codes == rule) & (ks == _action_factor(codes, params)) & (sides == side)
     idx = jnp.argmax(match).astype(jnp.int32)
-    sep = separation_of(track, veh, mv._replace(live=near_mask(obs, params)), idx, params)
+    sep, _ = _split_separations(track, veh, mv._replace(live=near_mask(obs, params)), params,
+                                patient, idx)
     dtype = veh.s_nom.dtype
     act = Action(rule.astype(jnp.int32), _action_factor(rule, params).astype(dtype),
                  side.astype(dtype), idx)
-    return act, sep >= buffer
+    return act, sep >= params.buffer
 
 
 def checked_choose(obs: Observation, track, params: AvoidParams) -> Action:
@@ -1015,9 +1073,15 @@ def rules_policy(obs: Observation, env: Env) -> Action:
     if obs.movers.pos.shape[0] == 0:
         return _keep(obs.vehicle.s_nom.dtype)
     dtype = obs.vehicle.s_nom.dtype
-    return jax.lax.cond(jnp.any(near_mask(obs, env.params)),
-                        lambda o: checked_choose(o, env.corridor, env.params),
-                        lambda o: _keep(dtype), obs)
+    params, fine = env.params, _patient_params(env.params)
+
+    def act(o):
+        if fine is params or env.shuttle is None:  # the same prediction, or never patient
+            return checked_choose(o, env.corridor, params)
+        return jax.lax.cond(_is_patient(o, params), lambda o: choose(o, env.corridor, fine),
+                            lambda o: checked_choose(o, env.corridor, params), o)
+
+    return jax.lax.cond(jnp.any(near_mask(obs, params)), act, lambda o: _keep(dtype), obs)
 
 
 def blind_policy(obs: Observation, env: Env) -> Action:
@@ -1091,7 +1155,12 @@ def step(key, state: EnvState, action: Action, env: Env):
     over = jnp.isfinite(arrived_t)
     pos = jnp.where(over, st.pos, pos)
     vel = jnp.where(over, st.vel, vel)
-    gain = sigma_new > st.mark + PROGRESS
+    # While the vehicle is patient (a trapped mover near after waiting), its progress does
+    # not count: it stays patient until it has left the trapped movers behind.
+    mv = env.movers
+    held = _patient(MoverView(st.pos, st.vel, mv.radius, mv.mask, mv.walk, mv.speed,
+                              env.shuttle), p, params, st.t - st.since)
+    gain = (sigma_new > st.mark + PROGRESS) & ~held
     new = EnvState(sigma_new, off_new, k_new, pos, vel, t_new, arrived_t,
                    action.index.astype(jnp.int32), jnp.where(gain, sigma_new, st.mark),
                    jnp.where(gain, t_new, st.since))
@@ -1223,6 +1292,11 @@ def _check(scene, path, dt, steps, params):
                          f"{params.samples}, horizon={params.horizon}")
     if not params.fast_factor > 1.0:
         raise ValueError(f"params: fast_factor must be > 1, got {params.fast_factor}")
+    if (isinstance(params.patient_samples, bool)
+            or not isinstance(params.patient_samples, (int, np.integer))
+            or params.patient_samples == 1 or params.patient_samples < 0):
+        raise ValueError(f"params: patient_samples must be 0 or an integer >= 2, got "
+                         f"{params.patient_samples!r}")
     if not params.patience >= 0 or not params.patient_buffer >= 0:
         raise ValueError(f"params: need patience >= 0 (inf: never patient) and patient_buffer "
                          f">= 0, got patience={params.patience}, "
@@ -1362,11 +1436,17 @@ def _grouped_rules(obs: Observation, busy, env: Env, group: int) -> Action:
     both ``group`` slots at a time, gathered. The rest keep going (what the rules do then)."""
     s = busy.shape[0]
     dtype = obs.vehicle.s_nom.dtype
-    near = jax.vmap(lambda o: near_mask(o, env.params))(obs)  # (S, M)
+    params, fine = env.params, _patient_params(env.params)
+    near = jax.vmap(lambda o: near_mask(o, params))(obs)  # (S, M)
     count = jnp.where(busy, jnp.sum(near, -1), 0)
     acts = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (s,) + a.shape), _keep(dtype))
     m = obs.movers.pos.shape[1]
     k = min(NEAREST, m)
+    if fine is not params and env.shuttle is not None:
+        # Patient slots: the finer prediction of every candidate action.
+        slow = (count > 0) & jax.vmap(lambda o: _is_patient(o, params))(obs)
+        acts = _gathered(lambda o: choose(o, env.corridor, fine), slow, obs, acts, group)
+        count = jnp.where(slow, 0, count)
     few = (count > 0) & (count <= k)
     cut = (obs, near)
 

@@ -468,7 +468,9 @@ def test_simulate_rejects_bad_settings():
         with pytest.raises(ValueError, match="^steps"):
             avoidance.simulate(scene, path, key=key, steps=steps)
     for bad in (AvoidParams(fast_factor=1.0), AvoidParams(patience=-1.0),
-                AvoidParams(patience=math.nan), AvoidParams(patient_buffer=-0.1)):
+                AvoidParams(patience=math.nan), AvoidParams(patient_buffer=-0.1),
+                AvoidParams(patient_samples=1), AvoidParams(patient_samples=30.0),
+                AvoidParams(patient_samples=-2)):
         with pytest.raises(ValueError, match="^params"):
             avoidance.simulate(scene, path, key=key, params=bad)
 
@@ -561,8 +563,10 @@ def test_simulate_batch_matches_simulate_and_independent_checks():
 
 
 def test_shuttle_prediction_follows_the_simulated_motion():
-    """A trapped mover's predicted centres (a triangle wave between its segment's ends) against
-    its motion stepped by jaxabc.movers.advance, from several places and headings."""
+    """A trapped mover's predicted centres (between its segment's ends, held for a step at
+    each) against its motion stepped by jaxabc.movers.advance, from several places and
+    headings, among them an end with the mover heading out (it turns on the next step) and in:
+    exact with the hold, off by a step per turn without it."""
     from jaxabc import clearance
     from jaxabc import movers as mov
 
@@ -570,23 +574,25 @@ def test_shuttle_prediction_follows_the_simulated_motion():
     g[1, 1:4] = False  # a closed channel, x in [1, 4]: the mover shuttles on x in [1.4, 3.6]
     padded = clearance.pad_blocked(jnp.asarray(g))
     tau = np.linspace(0.0, 6.0, 61).astype(np.float32)  # the motion's own steps, dt = 0.1
-    for x0, vx in ((2.0, 0.5), (3.0, -0.5), (1.5, -0.3), (3.3, 0.3)):
+    lagged = 0
+    for x0, vx in ((2.0, 0.5), (3.0, -0.5), (1.5, -0.3), (3.3, 0.3), (3.6, 0.5), (3.6, -0.5),
+                   (1.4, -0.3)):
         mv = Movers.constant_velocity([[x0, 1.5]], [[vx, 0.0]], radius=0.4)
         ends, hit = mov.trapped(mv, g)
         assert bool(hit[0])
         shuttle = jnp.where(hit[:, None, None], ends, jnp.nan)
-        x, y, on = avoidance._shuttle_centres(mv.pos, mv.vel, shuttle, jnp.asarray(tau))
-        assert bool(on[0])
         pos, vel, got = mv.pos, mv.vel, [np.asarray(mv.pos[0])]
         for _ in range(len(tau) - 1):
             pos, vel = mov.advance(pos, vel, mv, jax.random.key(0), DT, padded, 3, 5)
             got.append(np.asarray(pos[0]))
         got = np.array(got)
-        # advance holds the mover for one step where it turns: one step of lag per turn so far
-        turns = np.cumsum(np.r_[0, np.abs(np.diff(np.sign(np.diff(got[:, 0], prepend=x0)))) > 0])
-        tol = abs(vx) * DT * (turns + 1) + 1e-4
-        assert np.all(np.abs(np.asarray(x[:, 0]) - got[:, 0]) <= tol), (x0, vx)
+        x, y, on = avoidance._shuttle_centres(mv.pos, mv.vel, shuttle, jnp.asarray(tau), DT)
+        assert bool(on[0])
+        np.testing.assert_allclose(np.asarray(x[:, 0]), got[:, 0], atol=1e-4, err_msg=str(x0))
         np.testing.assert_allclose(np.asarray(y[:, 0]), 1.5, atol=1e-6)
+        x, _, _ = avoidance._shuttle_centres(mv.pos, mv.vel, shuttle, jnp.asarray(tau))
+        lagged += float(np.max(np.abs(np.asarray(x[:, 0]) - got[:, 0]))) > abs(vx) * DT / 2
+    assert lagged == 7  # without the hold: behind by at least half a step somewhere
     # A mover that is not trapped (NaN ends) is left to the straight-line prediction.
     mv = Movers.constant_velocity([[2.0, 1.5]], [[0.5, 0.0]], radius=0.4)
     _, _, on = avoidance._shuttle_centres(mv.pos, mv.vel, jnp.full((1, 2, 2), jnp.nan),
@@ -689,17 +695,63 @@ def test_the_paper_rule_leaves_trapped_movers_to_the_prediction():
     ks = avoidance._actions(params)[1]
     assert sep[int(got.index)] >= params.patient_buffer
     assert ks[int(got.index)] >= ks[int(chosen.index)]
-    # Patience needs every mover near to be trapped: a random walker within safe_distance
-    # ends it, one beyond does not.
-    for walker_x, want in ((-1.5, False), (-2.5, True)):
+    # Patience needs a trapped mover near, and only that mover is let off with
+    # patient_buffer: a random walker near does not end it, but the action taken keeps
+    # buffer from the walker's worst case (predicted for it alone).
+    for walker_x in (-0.6, -2.5):
         both = jax.tree_util.tree_map(
             lambda a, b: jnp.concatenate([a, b]), nv,
             avoidance.MoverView(jnp.array([[walker_x, 0.0]]), jnp.zeros((1, 2)),
                                 jnp.array([0.3]), jnp.ones(1, bool), jnp.ones(1, bool),
                                 jnp.array([0.3]), jnp.full((1, 2, 2), jnp.nan)))
-        assert bool(avoidance._patient(both, veh.p, params, patient.waited)) is want
+        assert bool(avoidance._patient(both, veh.p, params, patient.waited))
+        got = avoidance.choose(patient._replace(movers=both), track, params)
+        only = [both._replace(live=jnp.array([i == j for j in range(2)])) for i in range(2)]
+        sep_t, sep_w = (np.asarray(avoidance.separations(track, veh, o, params)) for o in only)
+        assert sep_t[int(got.index)] >= params.patient_buffer
+        assert sep_w[int(got.index)] >= params.buffer
+    far = nv._replace(pos=jnp.array([[2.5, 0.0]]))  # the trapped mover beyond safe_distance
+    assert not bool(avoidance._patient(far, veh.p, params, patient.waited))
     assert not bool(avoidance._patient(nv, veh.p, params,
                                        jnp.float32(params.patience - 0.1)))
+
+
+def test_progress_does_not_count_while_the_vehicle_is_patient():
+    """Once patient (waited past patience with a trapped mover near), the vehicle's progress
+    does not reset waited until no trapped mover is within safe_distance: it stays patient,
+    and its finer prediction and smaller buffer for the trapped mover, while it squeezes
+    past. Checked against the rule recomputed from the states."""
+    g = np.zeros((20, 20), bool)
+    g[8, 9] = g[8, 12] = True  # a mover shuttles between them: x in [10.4, 11.6], y = 11.5
+    mv = Movers.constant_velocity([[11.0, 11.5]], [[0.5, 0.0]], radius=0.4)
+    scene = _open_scene(movers=mv, grid=g, start=(10.5, 10.0), goal=(18.0, 10.0))
+    path = jnp.array([[10.5, 10.0], [18.0, 10.0]])
+    env = avoidance.make_env(scene, path, dt=DT)
+    assert bool(avoidance._shuttling(env.shuttle)[0])
+    params = env.params
+    obs, st = avoidance.reset(jax.random.key(0), scene, env)
+    keys = jax.random.split(jax.random.key(1), 100)
+
+    def act(code, k):
+        return avoidance.Action(jnp.int32(code), jnp.float32(k), jnp.float32(0.0), jnp.int32(0))
+
+    plan = [act(STOP, 0.0)] * 40 + [act(KEEP, 1.0)] * 60
+    p = np.asarray(scene.start, np.float64)
+    mark, since, held_progress = 0.0, 0.0, 0
+    for i, a in enumerate(plan):
+        near = np.linalg.norm(np.asarray(st.pos[0]) - p) < params.safe_distance
+        held = (float(st.t) - since > params.patience) and near
+        obs, st, frame = avoidance.step(keys[i], st, a, env)
+        sig = float(st.sigma)
+        if sig > mark + avoidance.PROGRESS:
+            if held:
+                held_progress += 1
+            else:
+                mark, since = sig, float(st.t)
+        assert abs(float(obs.waited) - (float(st.t) - since)) < 1e-4, i
+        p = np.asarray(frame.usv, np.float64)
+    assert held_progress >= 5  # it got on while patient and stayed patient ...
+    assert float(obs.waited) < 0.35  # ... and left patience behind with the trapped mover
 
 
 def test_waited_counts_the_time_since_the_last_progress_along_the_path():
