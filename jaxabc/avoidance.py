@@ -635,8 +635,9 @@ class Observation(NamedTuple):
     room_left: jax.Array  # () bool, stepping aside fully to the left keeps the static margin
     room_right: jax.Array  # () bool, same to the right
     prev: jax.Array  # () int32 index into _actions of the previous step's action
-    # () time since the vehicle last got PROGRESS further along the path than ever before
-    # (None: not tracked, as if it had just made progress)
+    # () time since the vehicle last got PROGRESS further along the path than ever before,
+    # progress made while it was patient not counted (step; None: not tracked, as if it had
+    # just made progress)
     waited: jax.Array | None = None
 
 
