@@ -287,6 +287,9 @@ def suite(args, emit):
 
     pool = (jaxabc.scenes.HELD_OUT_SEEDS if args.suite == "held-out"
             else jaxabc.scenes.TUNING_SEEDS)
+    if args.seeds:  # an explicit range, e.g. the later tuning seeds 500:600
+        lo, hi = (int(x) for x in args.seeds.split(":"))
+        pool = tuple(range(lo, hi))
     seeds = pool[args.first: args.first + args.scenes]
     keys = jax.random.split(jax.random.key(77), args.rollouts)
     params = avoidance.AvoidParams()
@@ -395,6 +398,8 @@ def suite(args, emit):
     emit("")
     which = ("HELD_OUT_SEEDS, never used for tuning" if args.suite == "held-out"
              else "TUNING_SEEDS, used for tuning the avoidance")
+    if args.seeds:
+        which = f"--seeds {args.seeds}, counted as {args.suite} seeds by the caller"
     emit(f"The {len(worst)} worst scenes above. success = reached the goal and never closer "
          "than a mover's radius. Winnable: jaxabc.hindsight.can_get_through finds a motion "
          "along the planned path (forward up to fast_factor, backwards up to -back_factor "
@@ -426,6 +431,9 @@ def main():
     ap.add_argument("--suite", choices=("held-out", "tuning"), default="held-out")
     ap.add_argument("--scenes", type=int, default=50)
     ap.add_argument("--first", type=int, default=0, help="index of the first seed in the set")
+    ap.add_argument("--seeds", default=None,
+                    help="seeds lo:hi instead of the set (say which kind they are: the tuning "
+                         "seeds of jaxabc.scenes include 200-499, 1000-1299 and 500-699)")
     ap.add_argument("--rollouts", type=int, default=200)
     ap.add_argument("--density", type=float, default=0.18,
                     help="blocked fraction of the suite's maps (random_movers' default 0.18)")
