@@ -574,6 +574,16 @@ def test_shuttle_prediction_follows_the_simulated_motion():
     g[1, 1:4] = False  # a closed channel, x in [1, 4]: the mover shuttles on x in [1.4, 3.6]
     padded = clearance.pad_blocked(jnp.asarray(g))
     tau = np.linspace(0.0, 6.0, 61).astype(np.float32)  # the motion's own steps, dt = 0.1
+    @jax.jit
+    def stepped(mv):  # the mover's positions at the steps, by advance
+        def one(c, _):
+            p, v = mov.advance(c[0], c[1], mv, jax.random.key(0), DT, padded, 3, 5)
+            return (p, v), p[0]
+
+        return jnp.concatenate([mv.pos[:1], jax.lax.scan(one, (mv.pos, mv.vel), None,
+                                                         length=len(tau) - 1)[1]])
+
+    centres = jax.jit(avoidance._shuttle_centres)
     lagged = 0
     for x0, vx in ((2.0, 0.5), (3.0, -0.5), (1.5, -0.3), (3.3, 0.3), (3.6, 0.5), (3.6, -0.5),
                    (1.4, -0.3)):
@@ -581,16 +591,12 @@ def test_shuttle_prediction_follows_the_simulated_motion():
         ends, hit = mov.trapped(mv, g)
         assert bool(hit[0])
         shuttle = jnp.where(hit[:, None, None], ends, jnp.nan)
-        pos, vel, got = mv.pos, mv.vel, [np.asarray(mv.pos[0])]
-        for _ in range(len(tau) - 1):
-            pos, vel = mov.advance(pos, vel, mv, jax.random.key(0), DT, padded, 3, 5)
-            got.append(np.asarray(pos[0]))
-        got = np.array(got)
-        x, y, on = avoidance._shuttle_centres(mv.pos, mv.vel, shuttle, jnp.asarray(tau), DT)
+        got = np.asarray(stepped(mv))
+        x, y, on = centres(mv.pos, mv.vel, shuttle, jnp.asarray(tau), DT)
         assert bool(on[0])
         np.testing.assert_allclose(np.asarray(x[:, 0]), got[:, 0], atol=1e-4, err_msg=str(x0))
         np.testing.assert_allclose(np.asarray(y[:, 0]), 1.5, atol=1e-6)
-        x, _, _ = avoidance._shuttle_centres(mv.pos, mv.vel, shuttle, jnp.asarray(tau))
+        x, _, _ = centres(mv.pos, mv.vel, shuttle, jnp.asarray(tau), 0.0)
         lagged += float(np.max(np.abs(np.asarray(x[:, 0]) - got[:, 0]))) > abs(vx) * DT / 2
     assert lagged == 7  # without the hold: behind by at least half a step somewhere
     # A mover that is not trapped (NaN ends) is left to the straight-line prediction.
@@ -731,6 +737,7 @@ def test_progress_does_not_count_while_the_vehicle_is_patient():
     params = env.params
     obs, st = avoidance.reset(jax.random.key(0), scene, env)
     keys = jax.random.split(jax.random.key(1), 100)
+    step = jax.jit(lambda k, s, a: avoidance.step(k, s, a, env))
 
     def act(code, k):
         return avoidance.Action(jnp.int32(code), jnp.float32(k), jnp.float32(0.0), jnp.int32(0))
@@ -741,7 +748,7 @@ def test_progress_does_not_count_while_the_vehicle_is_patient():
     for i, a in enumerate(plan):
         near = np.linalg.norm(np.asarray(st.pos[0]) - p) < params.safe_distance
         held = (float(st.t) - since > params.patience) and near
-        obs, st, frame = avoidance.step(keys[i], st, a, env)
+        obs, st, frame = step(keys[i], st, a)
         sig = float(st.sigma)
         if sig > mark + avoidance.PROGRESS:
             if held:
