@@ -1349,8 +1349,11 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
     rows of the trajectories repeat the final state. Steps run in chunks of ``CHUNK`` and stop
     after the chunk of arrival, so a single rollout costs what its mission takes, and a
     vmapped batch what its slowest rollout takes (:func:`simulate_batch` does not wait for
-    the slowest). ``reached`` is True when the vehicle arrived at the path's end and ended
-    within ``GOAL_TOLERANCE`` of ``scene.goal``.
+    the slowest). Under a vmap every branch of the policy runs at every step: in a scene with
+    a trapped mover that includes the patient vehicle's finer prediction (``patient_samples``),
+    which :func:`simulate_batch` computes only for the rollouts that need it.
+    ``reached`` is True when the vehicle arrived at the path's end and ended within
+    ``GOAL_TOLERANCE`` of ``scene.goal``.
 
     Raises:
       ValueError: a batched scene, a path of the wrong shape or not from start to goal, bad
