@@ -325,12 +325,7 @@ def _split_separations(track, vehicle: Vehicle, movers: MoverView, params: Avoid
     only ``patient_buffer`` from the trapped movers, so their separation counts ``buffer -
     patient_buffer`` more (per mover, before the best way out is taken). With ``index`` (as
     :func:`separation_of`) two ``()`` values for that action alone."""
-    if index is None:
-        tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params)
-    else:
-        _, ks, sides = _actions(params)
-        tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params, jnp.asarray(ks)[index],
-                                              jnp.asarray(sides)[index])
+    tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params, index)
     bonus = None
     if movers.shuttle is not None:
         trapped = _shuttling(movers.shuttle) & ~movers.walk
@@ -348,17 +343,13 @@ def separation_of(track, vehicle: Vehicle, movers: MoverView, index, params: Avo
     Returns:
       ``()`` the worst predicted approach of that action (``inf`` with no live mover).
     """
-    _, ks, sides = _actions(params)
-    ka = jnp.asarray(ks)[index]
-    sa = jnp.asarray(sides)[index]
-    tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params, ka, sa)
+    tau_np, tau, qx, qy, reduce = _tracks(track, vehicle, params, index)
     return reduce(_approach(qx, qy, tau_np, tau, track, movers, params))[0]
 
 
-def _tracks(track, vehicle: Vehicle, params: AvoidParams, ka=None, sa=None):
+def _tracks(track, vehicle: Vehicle, params: AvoidParams, index=None):
     """The vehicle's predicted positions for :func:`separations`: every (action, fallback)
-    pair, or with ``ka, sa`` (an action's speed factor and side, traced scalars) that action's
-    fallbacks alone.
+    pair, or with ``index`` (into :func:`_actions`, traced) that action's fallbacks alone.
 
     The distance along the path depends only on the action's speed factor (few distinct
     values) and the fallback's (three), the lateral offset only on the action's side (three)
@@ -391,9 +382,9 @@ def _tracks(track, vehicle: Vehicle, params: AvoidParams, ka=None, sa=None):
 
     kf, kf_idx = np.unique(ks[fb], return_inverse=True)
     sf, sf_idx = np.unique(sides[fb], return_inverse=True)
-    if ka is not None:  # one action: a single speed factor and side
-        ka, ka_idx = ka[None], np.zeros(1, np.int64)
-        sa, sa_idx = sa[None], np.zeros(1, np.int64)
+    if index is not None:  # one action: a single speed factor and side
+        ka, ka_idx = jnp.asarray(ks)[index][None], np.zeros(1, np.int64)
+        sa, sa_idx = jnp.asarray(sides)[index][None], np.zeros(1, np.int64)
     else:
         ka, ka_idx = np.unique(ks, return_inverse=True)
         sa, sa_idx = np.unique(sides, return_inverse=True)
@@ -669,12 +660,16 @@ def _patient(mv: MoverView, p, params: AvoidParams, waited):
     return (waited > params.patience) & jnp.any(trapped)
 
 
-def _patient_params(params: AvoidParams) -> AvoidParams:
-    """The numbers a patient vehicle (:func:`_patient`) predicts with: ``patient_samples``
-    time samples instead of ``samples`` (``params`` itself when they are the same or
-    ``patient_samples`` is 0)."""
+def _patient_params(env) -> AvoidParams | None:
+    """The numbers a patient vehicle (:func:`_patient`) of ``env`` predicts with:
+    ``patient_samples`` time samples instead of ``samples``; None when that is no other
+    prediction (the same count, or ``patient_samples`` 0) or no vehicle can be patient (no
+    trapped mover: ``env.shuttle`` is None)."""
+    params = env.params
     n = params.patient_samples
-    return params if n in (0, params.samples) else params._replace(samples=n)
+    if n in (0, params.samples) or env.shuttle is None:
+        return None
+    return params._replace(samples=n)
 
 
 def _is_patient(obs: Observation, params: AvoidParams):
@@ -708,7 +703,7 @@ def _paper_rule(obs: Observation, params: AvoidParams):
       ``(rule, side, patient)``.
     """
     veh, mv = obs.vehicle, obs.movers
-    patient = _patient(mv, veh.p, params, obs.waited)
+    patient = _is_patient(obs, params)
     rule, side = decide(veh.p, veh.e, veh.k * veh.s_nom, mv.pos, mv.vel, mv.radius,
                         _rule_live(mv, veh.p, params, patient), obs.room_left,
                         obs.room_right, params)
@@ -1074,10 +1069,10 @@ def rules_policy(obs: Observation, env: Env) -> Action:
     if obs.movers.pos.shape[0] == 0:
         return _keep(obs.vehicle.s_nom.dtype)
     dtype = obs.vehicle.s_nom.dtype
-    params, fine = env.params, _patient_params(env.params)
+    params, fine = env.params, _patient_params(env)
 
     def act(o):
-        if fine is params or env.shuttle is None:  # the same prediction, or never patient
+        if fine is None:
             return checked_choose(o, env.corridor, params)
         return jax.lax.cond(_is_patient(o, params), lambda o: choose(o, env.corridor, fine),
                             lambda o: checked_choose(o, env.corridor, params), o)
@@ -1440,13 +1435,13 @@ def _grouped_rules(obs: Observation, busy, env: Env, group: int) -> Action:
     both ``group`` slots at a time, gathered. The rest keep going (what the rules do then)."""
     s = busy.shape[0]
     dtype = obs.vehicle.s_nom.dtype
-    params, fine = env.params, _patient_params(env.params)
+    params, fine = env.params, _patient_params(env)
     near = jax.vmap(lambda o: near_mask(o, params))(obs)  # (S, M)
     count = jnp.where(busy, jnp.sum(near, -1), 0)
     acts = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (s,) + a.shape), _keep(dtype))
     m = obs.movers.pos.shape[1]
     k = min(NEAREST, m)
-    if fine is not params and env.shuttle is not None:
+    if fine is not None:
         # Patient slots: the finer prediction of every candidate action.
         slow = (count > 0) & jax.vmap(lambda o: _is_patient(o, params))(obs)
         acts = _gathered(lambda o: choose(o, env.corridor, fine), slow, obs, acts, group)
