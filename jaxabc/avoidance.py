@@ -108,9 +108,8 @@ class AvoidParams(NamedTuple):
     bounce: bool = False  # with worst_case: constant-velocity movers are predicted reversing
     #                       at obstacles as they do (default: straight on; on the tuning
     #                       scenes the exact prediction made the vehicle wait longer)
-    bounce_step: float = 0.1  # time step of that prediction, and how long a trapped mover
-    #                           is predicted to be held where it turns (the simulation's dt:
-    #                           exact)
+    bounce_step: float = 0.1  # time step of that prediction (and the shuttle_hold of a
+    #                           prediction made outside a simulation)
     compass: bool = True  # with worst_case: a walker moves along the four compass directions,
     #                       so where it can be is a square turned 45 degrees (|dx| + |dy| <=
     #                       speed * t), not the disc of radius speed * t (False)
@@ -125,6 +124,10 @@ class AvoidParams(NamedTuple):
     #                            to half of what both parties move, about 0.2 cells with 13
     #                            samples: more than a pass by a mover that all but fills a
     #                            passage leaves (tuning seeds 540 and 1113)
+    shuttle_hold: float | None = None  # how long a trapped mover is predicted to be held
+    #                            where it turns (jaxabc.movers.advance holds it for one step;
+    #                            None: the simulation's dt, exact; bounce_step where no
+    #                            simulation sets it)
 
 
 class Rollout(NamedTuple):
@@ -472,8 +475,7 @@ def _approach(qx, qy, tau_np, tau, track, movers: MoverView, params: AvoidParams
             # A trapped mover turns back at the ends of its short segment within a few
             # steps: predicted moving on along its line, it seemed to clear a passage that it
             # was about to sweep again (collisions on the tuning scenes).
-            sx, sy, on = _shuttle_centres(m, vm, movers.shuttle, tau,
-                                          params.bounce_step)
+            sx, sy, on = _shuttle_centres(m, vm, movers.shuttle, tau, _hold(params))
             cxt = jnp.where(on[None, :, None], sx[:, :, None], cxt)
             cyt = jnp.where(on[None, :, None], sy[:, :, None], cyt)
     dx = qx[:, None] - cxt
@@ -499,6 +501,13 @@ def _approach(qx, qy, tau_np, tau, track, movers: MoverView, params: AvoidParams
         return tuple(_lead_min(sep if g is None else jnp.where(per_hypothesis(g), sep, jnp.inf))
                      for g in groups)
     return _lead_min(sep)
+
+
+def _hold(params: AvoidParams) -> float:
+    """How long a trapped mover is predicted to be held where it turns:
+    ``params.shuttle_hold``, or ``bounce_step`` where it is None (a simulation's
+    :class:`Env` sets it to its ``dt``)."""
+    return params.bounce_step if params.shuttle_hold is None else params.shuttle_hold
 
 
 def _lead_min(x):
@@ -983,7 +992,11 @@ def make_env(scene, path, *, dt: float = 0.1, params: AvoidParams | None = None)
 
 
 def _env(scene, path, dt, params, shuttle) -> Env:
-    """``shuttle``: :func:`shuttles` of the scene, or ``None`` (no mover predicted shuttling)."""
+    """``shuttle``: :func:`shuttles` of the scene, or ``None`` (no mover predicted shuttling).
+    A ``params.shuttle_hold`` of None becomes ``dt``: :func:`jaxabc.movers.advance` holds a
+    trapped mover for one step where it turns."""
+    if params.shuttle_hold is None:
+        params = params._replace(shuttle_hold=float(dt))
     return Env(corridor(scene, path, params), scene.movers, clearance.pad_blocked(scene.grid),
                scene.current, scene.usv_speed, scene.margin, float(dt),
                tuple(int(s) for s in scene.grid.shape[-2:]), params, shuttle)
@@ -1293,6 +1306,12 @@ def _check(scene, path, dt, steps, params):
             or params.patient_samples == 1 or params.patient_samples < 0):
         raise ValueError(f"params: patient_samples must be 0 or an integer >= 2, got "
                          f"{params.patient_samples!r}")
+    hold = params.shuttle_hold
+    if hold is not None and (isinstance(hold, bool)
+                             or not isinstance(hold, (int, float, np.integer, np.floating))
+                             or not 0 <= hold < math.inf):
+        raise ValueError(f"params: shuttle_hold must be None (the simulation's dt) or a "
+                         f"finite number >= 0, got {hold!r}")
     if not params.patience >= 0 or not params.patient_buffer >= 0:
         raise ValueError(f"params: need patience >= 0 (inf: never patient) and patient_buffer "
                          f">= 0, got patience={params.patience}, "

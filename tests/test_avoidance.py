@@ -470,7 +470,9 @@ def test_simulate_rejects_bad_settings():
     for bad in (AvoidParams(fast_factor=1.0), AvoidParams(patience=-1.0),
                 AvoidParams(patience=math.nan), AvoidParams(patient_buffer=-0.1),
                 AvoidParams(patient_samples=1), AvoidParams(patient_samples=30.0),
-                AvoidParams(patient_samples=-2)):
+                AvoidParams(patient_samples=-2), AvoidParams(shuttle_hold=-0.1),
+                AvoidParams(shuttle_hold=math.nan), AvoidParams(shuttle_hold=True),
+                AvoidParams(shuttle_hold="0.1")):
         with pytest.raises(ValueError, match="^params"):
             avoidance.simulate(scene, path, key=key, params=bad)
 
@@ -604,6 +606,43 @@ def test_shuttle_prediction_follows_the_simulated_motion():
     _, _, on = avoidance._shuttle_centres(mv.pos, mv.vel, jnp.full((1, 2, 2), jnp.nan),
                                           jnp.asarray(tau))
     assert not bool(on[0])
+
+
+def test_shuttle_hold_is_the_simulation_step():
+    """The hold at each turn comes from the simulation's dt (a params.shuttle_hold of None),
+    so at dt 0.05 the prediction of the env follows the motion stepped at 0.05; the params'
+    bounce_step (0.1, what a prediction outside a simulation holds for) lags there."""
+    from jaxabc import movers as mov
+
+    dt = 0.05
+    g = np.ones((3, 5), bool)
+    g[1, 1:4] = False
+    mv = Movers.constant_velocity([[2.0, 1.5]], [[0.5, 0.0]], radius=0.4)
+    scene = jaxabc.Scene.from_grid(g, (1.5, 1.5), (3.5, 1.5), movers=mv)
+    env = avoidance.make_env(scene, jnp.array([[1.5, 1.5], [3.5, 1.5]]), dt=dt)
+    assert env.params.shuttle_hold == dt and AvoidParams().shuttle_hold is None
+    assert avoidance.make_env(scene, jnp.array([[1.5, 1.5], [3.5, 1.5]]), dt=dt,
+                              params=AvoidParams(shuttle_hold=0.3)).params.shuttle_hold == 0.3
+    n = 121  # 6 time units of steps of 0.05: several turns
+    tau = dt * np.arange(n, dtype=np.float32)
+
+    @jax.jit
+    def stepped(p, v):
+        def one(c, _):
+            q, w = mov.advance(c[0], c[1], mv, jax.random.key(0), dt, env.padded, 3, 5)
+            return (q, w), q[0]
+
+        return jnp.concatenate([p[:1], jax.lax.scan(one, (p, v), None, length=n - 1)[1]])
+
+    got = np.asarray(stepped(mv.pos, mv.vel))[:, 0]
+    assert got.max() > 3.5 and got[-1] < 2.5  # to the far end and most of the way back
+    x, _, on = avoidance._shuttle_centres(mv.pos, mv.vel, env.shuttle, jnp.asarray(tau),
+                                          avoidance._hold(env.params))
+    assert bool(on[0])
+    np.testing.assert_allclose(np.asarray(x[:, 0]), got, atol=1e-4)
+    x, _, _ = avoidance._shuttle_centres(mv.pos, mv.vel, env.shuttle, jnp.asarray(tau),
+                                         avoidance._hold(AvoidParams()))
+    assert np.max(np.abs(np.asarray(x[:, 0]) - got)) > 0.5 * dt * 0.5
 
 
 def _cornered(params):
