@@ -71,6 +71,30 @@ class _Grid(NamedTuple):
     size: float  # metres per scene cell
 
 
+def _fill_dry(cur, wet):
+    """``cur (T, h, w, 2)`` with each cell that no water data reaches (``~wet``) but a
+    neighbour's does given the mean of those neighbours (8-connected), and 0 beyond.
+
+    Inside the scene the current is bilinear between cell centres, so a dry cell's value
+    weighs on the water up to a cell away. Left at 0 it slowed the current along a coast
+    (by 0.075 m/s of 0.27 within half a cell of land on a generated chart; 2.2 % of a
+    coast-hugging route's travel time against bilinear interpolation between water cells
+    alone, ``tests/reference.py``'s ``chart_time``)."""
+    pad_c = np.pad(cur, ((0, 0), (1, 1), (1, 1), (0, 0)))
+    pad_w = np.pad(wet, 1).astype(cur.dtype)
+    h, w = wet.shape
+    num = np.zeros_like(cur)
+    cnt = np.zeros(wet.shape, cur.dtype)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            if dy or dx:
+                ww = pad_w[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+                num += ww[None, ..., None] * pad_c[:, 1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
+                cnt += ww
+    fill = np.where(cnt[None, ..., None] > 0, num / np.maximum(cnt, 1)[None, ..., None], 0.0)
+    return np.where(wet[None, ..., None], cur, fill)
+
+
 class Chart:
     """Currents on a regular grid, with their land mask and geometry (see the module docstring).
 
@@ -349,9 +373,10 @@ class Chart:
                 wgt = wy * wx * water[yy[:, None], xx[None, :]]
                 num = num + wgt[None, ..., None] * uv[:, yy[:, None], xx[None, :]]
                 den = den + wgt
-        cur = np.where(den[None, ..., None] > 0, num / np.maximum(den, 1e-300)[None, ..., None],
+        wet = den > 0
+        cur = np.where(wet[None, ..., None], num / np.maximum(den, 1e-300)[None, ..., None],
                        0.0)
-        return blocked, cur
+        return blocked, _fill_dry(cur, wet)
 
     def scene(self, start, goal, *, usv_speed: float, margin: float | None = None,
               refine: int = 1, departure=None):

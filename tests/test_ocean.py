@@ -389,3 +389,32 @@ def test_point_in_water_next_to_land_names_the_problem(tmp_path):
     assert not c.on_land(p)
     with pytest.raises(ValueError, match="start: .*too close to land"):
         c.scene(p, (c.x[7], c.y[5]), usv_speed=1.0, margin=0.3 * c.cell_size())
+
+
+def test_current_along_a_coast_is_the_waters():
+    """A uniform 0.3 m/s east current with a block of land: inside the scene the current is
+    bilinear between cell centres, and within half a cell of the coast it is still the
+    water's 0.3 m/s (bilinear between water cells alone, as tests/reference.py's chart_time
+    takes it): a land cell's centre carries the mean of its water neighbours, not 0."""
+    h, w = 8, 10
+    u = np.full((h, w), 0.3)
+    v = np.zeros((h, w))
+    u[3:5, 4:7] = np.nan  # land, rows from the north
+    v[3:5, 4:7] = np.nan
+    chart = ocean.Chart(u, v, 1000.0 * np.arange(w), 1000.0 * np.arange(h)[::-1], kind="xy")
+    scene = chart.scene((500.0, 6500.0), (8500.0, 500.0), usv_speed=1.0)
+    g = np.asarray(scene.grid)
+    hh, ww = g.shape
+    pts = []
+    for r in range(hh):  # water cells with land 4-adjacent: 0.4 cells from the centre towards it
+        for c in range(ww):
+            if g[r, c]:
+                continue
+            for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                if 0 <= r + dr < hh and 0 <= c + dc < ww and g[r + dr, c + dc]:
+                    pts.append((c + 0.5 + 0.4 * dc, hh - r - 0.5 - 0.4 * dr))
+    assert len(pts) >= 10
+    got = np.asarray(currents.current_at(jnp.asarray(pts, jnp.float32), scene.current))
+    got = got * chart.cell_size() / ocean.TIME_UNIT  # cells per hour -> m/s
+    np.testing.assert_allclose(got[:, 0], 0.3, atol=1e-5)
+    np.testing.assert_allclose(got[:, 1], 0.0, atol=1e-6)
