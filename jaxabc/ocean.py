@@ -333,7 +333,8 @@ class Chart:
 
     def _resample(self, g: _Grid):
         """Scene grid (blocked where any overlapped data cell is land or outside the chart)
-        and the current ``(T, h, w, 2)`` in m/s at scene cell centres."""
+        and the current ``(T, h, w, 2)`` in m/s at scene cell centres (a centre that no water
+        data reaches, on land, takes the mean of its water neighbours: :func:`_fill_dry`)."""
         h, w = self.shape
         eps = 1e-6
         # Data cells overlapped by each scene column / row (data rows counted from the south).
