@@ -5,6 +5,7 @@ encounters with and without the rules, Monte Carlo over keys)."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 
 import jaxabc
-from jaxabc import avoidance, currents
+from jaxabc import avoidance, clearance, currents
 from jaxabc.avoidance import ASIDE, BACK, KEEP, RULES, SLOW, SPEED, STOP, AvoidParams
 from jaxabc.movers import Movers
 
@@ -564,26 +565,33 @@ def test_simulate_batch_matches_simulate_and_independent_checks():
 # --- trapped movers: predicted as they shuttle; known movers weigh more when nothing is safe ---
 
 
+@functools.partial(jax.jit, static_argnames=("dt", "n"))
+def _stepped(mv, padded, *, dt, n):
+    """``(n, 2)``: the first mover's positions now and after each of ``n - 1`` steps of
+    ``dt`` by jaxabc.movers.advance (the motion the predictions are checked against)."""
+    from jaxabc import movers as mov
+
+    h, w = (int(d) - 2 * clearance.PAD for d in padded.shape)
+
+    def one(c, _):
+        p, v = mov.advance(c[0], c[1], mv, jax.random.key(0), dt, padded, h, w)
+        return (p, v), p[0]
+
+    return jnp.concatenate([mv.pos[:1], jax.lax.scan(one, (mv.pos, mv.vel), None,
+                                                     length=n - 1)[1]])
+
+
 def test_shuttle_prediction_follows_the_simulated_motion():
     """A trapped mover's predicted centres (between its segment's ends, held for a step at
     each) against its motion stepped by jaxabc.movers.advance, from several places and
     headings, among them an end with the mover heading out (it turns on the next step) and in:
     exact with the hold, off by a step per turn without it."""
-    from jaxabc import clearance
     from jaxabc import movers as mov
 
     g = np.ones((3, 5), bool)
     g[1, 1:4] = False  # a closed channel, x in [1, 4]: the mover shuttles on x in [1.4, 3.6]
     padded = clearance.pad_blocked(jnp.asarray(g))
     tau = np.linspace(0.0, 6.0, 61).astype(np.float32)  # the motion's own steps, dt = 0.1
-    @jax.jit
-    def stepped(mv):  # the mover's positions at the steps, by advance
-        def one(c, _):
-            p, v = mov.advance(c[0], c[1], mv, jax.random.key(0), DT, padded, 3, 5)
-            return (p, v), p[0]
-
-        return jnp.concatenate([mv.pos[:1], jax.lax.scan(one, (mv.pos, mv.vel), None,
-                                                         length=len(tau) - 1)[1]])
 
     centres = jax.jit(avoidance._shuttle_centres)
     lagged = 0
@@ -593,7 +601,7 @@ def test_shuttle_prediction_follows_the_simulated_motion():
         ends, hit = mov.trapped(mv, g)
         assert bool(hit[0])
         shuttle = jnp.where(hit[:, None, None], ends, jnp.nan)
-        got = np.asarray(stepped(mv))
+        got = np.asarray(_stepped(mv, padded, dt=DT, n=len(tau)))
         x, y, on = centres(mv.pos, mv.vel, shuttle, jnp.asarray(tau), DT)
         assert bool(on[0])
         np.testing.assert_allclose(np.asarray(x[:, 0]), got[:, 0], atol=1e-4, err_msg=str(x0))
@@ -612,8 +620,6 @@ def test_shuttle_hold_is_the_simulation_step():
     """The hold at each turn comes from the simulation's dt (a params.shuttle_hold of None),
     so at dt 0.05 the prediction of the env follows the motion stepped at 0.05; the params'
     bounce_step (0.1, what a prediction outside a simulation holds for) lags there."""
-    from jaxabc import movers as mov
-
     dt = 0.05
     g = np.ones((3, 5), bool)
     g[1, 1:4] = False
@@ -625,16 +631,7 @@ def test_shuttle_hold_is_the_simulation_step():
                               params=AvoidParams(shuttle_hold=0.3)).params.shuttle_hold == 0.3
     n = 121  # 6 time units of steps of 0.05: several turns
     tau = dt * np.arange(n, dtype=np.float32)
-
-    @jax.jit
-    def stepped(p, v):
-        def one(c, _):
-            q, w = mov.advance(c[0], c[1], mv, jax.random.key(0), dt, env.padded, 3, 5)
-            return (q, w), q[0]
-
-        return jnp.concatenate([p[:1], jax.lax.scan(one, (p, v), None, length=n - 1)[1]])
-
-    got = np.asarray(stepped(mv.pos, mv.vel))[:, 0]
+    got = np.asarray(_stepped(mv, env.padded, dt=dt, n=n))[:, 0]
     assert got.max() > 3.5 and got[-1] < 2.5  # to the far end and most of the way back
     x, _, on = avoidance._shuttle_centres(mv.pos, mv.vel, env.shuttle, jnp.asarray(tau),
                                           avoidance._hold(env.params))
