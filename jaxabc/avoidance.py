@@ -814,6 +814,12 @@ def _keep(dtype):
 
 CORRIDOR_SAMPLES = 20  # corridor samples per cell of (H + W): n_s = 20 (H + W) along the path
 CORRIDOR_LEVELS = 9  # lateral offsets tabulated per side, up to aside_offset
+# The normals a vehicle steps aside along are the path's, averaged over this many cells of arc
+# length either side (in units of aside_offset) and interpolated between the corridor's
+# samples, so that an offset position moves continuously along the path: with the path's own
+# normal, an offset position on the outer side of a sharp bend jumped by up to offset x turn
+# angle when the arc length crossed the bend's vertex.
+NORMAL_WINDOW = 1.0
 CHUNK = 50  # simulation steps between checks for arrival
 DEFAULT_CROSSINGS = 4  # default steps: enough time to sail (H + W) this many times at unit speed
 ARRIVE_SIGMA = 1e-4  # arrived: this close to the path's end along it ...
@@ -842,7 +848,7 @@ class Corridor(NamedTuple):
     cum: jax.Array  # (P,) arc length at each vertex
     gx: jax.Array  # (n_s,) x of the path at n_s evenly spaced arc lengths
     gy: jax.Array  # (n_s,) y
-    nx: jax.Array  # (n_s,) x of the left unit normal there
+    nx: jax.Array  # (n_s,) x of the left normal there (the path's, smoothed: NORMAL_WINDOW)
     ny: jax.Array  # (n_s,) y
     room_l: jax.Array  # (n_s,) how far the vehicle may step to the left, every offset in
     #                    between keeping the static margin (multiples of aside_offset / 9)
@@ -858,10 +864,19 @@ class Corridor(NamedTuple):
         """Point and unit tangent of the path at arc length ``sig`` (a scalar)."""
         return _along(self.path, self.cum, sig)
 
+    def normal(self, sig):
+        """The left normal the vehicle steps aside along at arc length ``sig`` (any shape):
+        the samples' smoothed normals, interpolated. Returns ``(nx, ny)``."""
+        i0, i1, f = self.sample(sig)
+        return (self.nx[i0] + f * (self.nx[i1] - self.nx[i0]),
+                self.ny[i0] + f * (self.ny[i1] - self.ny[i0]))
+
     def pose(self, sig, off):
-        """Position at arc length ``sig`` and lateral offset ``off`` (scalars), exact."""
-        b, e = self.along(sig)
-        return b + off * jnp.stack([-e[1], e[0]])
+        """Position at arc length ``sig`` and lateral offset ``off`` (scalars): the exact point
+        of the path, moved ``off`` along :meth:`normal`."""
+        b, _ = self.along(sig)
+        nx, ny = self.normal(sig)
+        return b + off * jnp.stack([nx, ny])
 
     def sample(self, sig):
         """Corridor samples around arc length ``sig`` (any shape): ``(i0, i1, fraction)``."""
@@ -886,8 +901,9 @@ class Corridor(NamedTuple):
         shape), interpolated on the corridor's samples and kept inside the corridor."""
         i0, i1, f = self.sample(sig)
         o = self.clip(sig, off)
-        return (self.gx[i0] + f * (self.gx[i1] - self.gx[i0]) + o * self.nx[i0],
-                self.gy[i0] + f * (self.gy[i1] - self.gy[i0]) + o * self.ny[i0])
+        nx, ny = self.normal(sig)
+        return (self.gx[i0] + f * (self.gx[i1] - self.gx[i0]) + o * nx,
+                self.gy[i0] + f * (self.gy[i1] - self.gy[i0]) + o * ny)
 
     def _samples_at(self, sig):
         """``(x, y, nx, ny, left, right)`` of :meth:`track` before the offset, at ``sig`` (any
@@ -896,7 +912,8 @@ class Corridor(NamedTuple):
         tab = jnp.stack([self.gx, self.gy, self.nx, self.ny, self.room_l, self.room_r], -1)
         a, b = tab[i0], tab[i1]
         return (a[..., 0] + f * (b[..., 0] - a[..., 0]), a[..., 1] + f * (b[..., 1] - a[..., 1]),
-                a[..., 2], a[..., 3], jnp.minimum(a[..., 4], b[..., 4]),
+                a[..., 2] + f * (b[..., 2] - a[..., 2]), a[..., 3] + f * (b[..., 3] - a[..., 3]),
+                jnp.minimum(a[..., 4], b[..., 4]),
                 jnp.minimum(a[..., 5], b[..., 5]))
 
     def track_grid(self, sig, off, si, oi):
@@ -954,7 +971,7 @@ def corridor(scene, path, params: AvoidParams) -> Corridor:
     levels = jnp.linspace(0.0, params.aside_offset, CORRIDOR_LEVELS + 1)[1:]
     sig_grid = jnp.linspace(0.0, cum[-1], n_s)
     g_base, g_e = jax.vmap(lambda sg: _along(path, cum, sg))(sig_grid)
-    g_n = jnp.stack([-g_e[:, 1], g_e[:, 0]], -1)
+    g_n = _smooth_normals(g_e, cum[-1], params.aside_offset * NORMAL_WINDOW)
     lr = jnp.array([1.0, -1.0])
     pts = (g_base[:, None, None] + (lr[:, None] * levels[None])[None, :, :, None]
            * g_n[:, None, None])  # (n_s, 2, L, 2)
@@ -962,6 +979,23 @@ def corridor(scene, path, params: AvoidParams) -> Corridor:
     room_tab = jnp.sum(clear_run, -1) * (levels[0])  # (n_s, 2): room left, room right
     return Corridor(path, cum, g_base[:, 0], g_base[:, 1], g_n[:, 0], g_n[:, 1],
                     room_tab[:, 0], room_tab[:, 1], padded)
+
+
+def _smooth_normals(e, total, window):
+    """Left unit normals of the mean of the unit tangents ``e (n_s, 2)`` (evenly spaced over
+    arc length ``total``) within ``window`` of arc length either side of each sample; the
+    sample's own normal where that mean is (nearly) zero (a hairpin)."""
+    n_s = e.shape[0]
+    ds = total / jnp.maximum(n_s - 1, 1)
+    h = jnp.floor(window / jnp.maximum(ds, 1e-9)).astype(jnp.int32)
+    h = jnp.clip(h, 0, n_s)
+    c = jnp.concatenate([jnp.zeros((1, 2), e.dtype), jnp.cumsum(e, 0)])
+    j = jnp.arange(n_s)
+    lo, hi = jnp.maximum(j - h, 0), jnp.minimum(j + h, n_s - 1) + 1
+    m = c[hi] - c[lo]
+    norm = jnp.sqrt(jnp.sum(m * m, -1, keepdims=True))
+    t = jnp.where(norm > 1e-3 * (hi - lo)[:, None], m / jnp.maximum(norm, 1e-30), e)
+    return jnp.stack([-t[:, 1], t[:, 0]], -1)
 
 
 class Env(NamedTuple):
@@ -1057,8 +1091,8 @@ class Frame(NamedTuple):
 def observe(state: EnvState, env: Env) -> Observation:
     """The policy's :class:`Observation` of a state."""
     c, mv = env.corridor, env.movers
-    base, e = c.along(state.sigma)
-    p = base + state.offset * jnp.stack([-e[1], e[0]])
+    _, e = c.along(state.sigma)
+    p = c.pose(state.sigma, state.offset)
     s_nom = _ground_speed(p, e, env, 1.0)
     s_nom = jnp.where(jnp.isfinite(s_nom), jnp.maximum(s_nom, 0.0), 0.0)
     left, right = c.room(state.sigma)
@@ -1121,8 +1155,8 @@ def step(key, state: EnvState, action: Action, env: Env):
     c, params, dt = env.corridor, env.params, env.dt
     st = state
     total = c.total
-    base, e = c.along(st.sigma)
-    p = base + st.offset * jnp.stack([-e[1], e[0]])
+    _, e = c.along(st.sigma)
+    p = c.pose(st.sigma, st.offset)
     s_nom = _ground_speed(p, e, env, 1.0)
     s_nom = jnp.where(jnp.isfinite(s_nom), jnp.maximum(s_nom, 0.0), 0.0)  # as observed
     s_fast = _ground_speed(p, e, env, params.fast_factor)

@@ -433,6 +433,29 @@ def test_walker_in_a_corridor_is_never_hit():
     assert clear.min() >= float(scene.margin) - 1e-5
 
 
+def test_offset_positions_move_continuously_round_a_sharp_bend():
+    """Stepping aside at a right-angle bend: the offset position (what step() moves the vehicle
+    to) changes by little when the arc length changes by little, on either side of the bend,
+    and the prediction's track() agrees with it. With the path's own normal, the position 0.9
+    to the right (the outer side) jumped by 0.9 sqrt(2) where the arc length crossed the
+    vertex."""
+    g = np.zeros((10, 10), bool)
+    scene = jaxabc.Scene.from_grid(g, (1.5, 1.5), (5.5, 5.5))
+    path = jnp.array([[1.5, 1.5], [5.5, 1.5], [5.5, 5.5]])  # east 4 cells, then north
+    c = avoidance.corridor(scene, path, PARAMS)
+    sig = jnp.linspace(2.0, 6.0, 801)  # steps of 0.005 across the vertex at 4
+    for off in (-0.9, -0.5, 0.5, 0.9):
+        q = np.asarray(jax.vmap(lambda s, off=off: c.pose(s, off))(sig))
+        jump = np.linalg.norm(np.diff(q, axis=0), axis=-1)
+        assert jump.max() < 0.02, (off, jump.max())  # 0.005 of arc length, stretched <= 4x
+        tx, ty = jax.vmap(lambda s, off=off: c.track(s, off))(sig)
+        # (track() runs on the corridor's samples, 0.02 apart here: their chord cuts the vertex.)
+        np.testing.assert_allclose(np.stack([tx, ty], -1), q, atol=0.01, err_msg=str(off))
+        # Far from the bend the offset is square to the path, as before.
+        np.testing.assert_allclose(q[0], [3.5, 1.5 + off], atol=1e-5)  # arc length 2
+        np.testing.assert_allclose(q[-1], [5.5 - off, 3.5], atol=1e-5)  # arc length 6
+
+
 def test_after_arrival_nothing_moves(encounters):
     """The mission ends on arrival: every later row repeats the arrival state, also the rows
     the chunked loop never simulated (steps=300, arrival near step 165)."""
