@@ -396,7 +396,9 @@ def suite(args, emit):
          f"corridors held by random walkers (jaxabc.block_corridors, on by default: "
          f"Config.block_corridors) in {n_bc} of {len(rows)} scenes.")
     emit("")
-    which = ("HELD_OUT_SEEDS, never used for tuning" if args.suite == "held-out"
+    which = ("HELD_OUT_SEEDS, never used for tuning (one exception: seed 10023 at density "
+             "0.28 was looked into once, see docs/algorithm.md, 'Stepping aside')"
+             if args.suite == "held-out"
              else "TUNING_SEEDS, used for tuning the avoidance")
     if args.seeds:
         which = f"--seeds {args.seeds}, counted as {args.suite} seeds by the caller"

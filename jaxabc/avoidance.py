@@ -58,8 +58,9 @@ half-way past.
 
 **Corridor.** Stepping aside never leaves the static margin: for each arc length along the
 path the largest clear offset to either side is tabulated once per path, and the vehicle's
-lateral offset is kept inside it (where it narrows faster than the vehicle can move back to its
-track, the vehicle waits while moving back).
+position is kept inside it: the offset it steers for is clipped to the corridor, as the
+prediction clips it. It steps aside along the path's normal smoothed over ``aside_offset`` of
+arc length (``NORMAL_WINDOW``), so its position moves continuously round sharp bends.
 """
 
 from __future__ import annotations
@@ -824,7 +825,7 @@ CHUNK = 50  # simulation steps between checks for arrival
 DEFAULT_CROSSINGS = 4  # default steps: enough time to sail (H + W) this many times at unit speed
 ARRIVE_SIGMA = 1e-4  # arrived: this close to the path's end along it ...
 ARRIVE_OFFSET = 1e-3  # ... and this close to the track
-SQUEEZE_TOL = 1e-6  # lateral move beyond one step's aside_speed * dt that counts as squeezed
+SQUEEZE_TOL = 1e-6  # unused since the vehicle is no longer held where the corridor narrows
 ROOM_FULL_TOL = 1e-3  # room to step aside counts as full within this of aside_offset
 PROGRESS = 0.25  # cells along the path beyond the last mark that count as progress (patience)
 _CHUNK = CHUNK  # old name
@@ -1092,7 +1093,7 @@ def observe(state: EnvState, env: Env) -> Observation:
     """The policy's :class:`Observation` of a state."""
     c, mv = env.corridor, env.movers
     _, e = c.along(state.sigma)
-    p = c.pose(state.sigma, state.offset)
+    p = c.pose(state.sigma, c.clip(state.sigma, state.offset))
     s_nom = _ground_speed(p, e, env, 1.0)
     s_nom = jnp.where(jnp.isfinite(s_nom), jnp.maximum(s_nom, 0.0), 0.0)
     left, right = c.room(state.sigma)
@@ -1146,8 +1147,9 @@ def reset(key, scene, env: Env) -> tuple[Observation, EnvState]:
 
 def step(key, state: EnvState, action: Action, env: Env):
     """One step: the vehicle carries out ``action`` (at the acceleration and lateral-speed
-    limits, inside the corridor, never into the static margin), then the movers make the next
-    step's move with ``key``. Once the vehicle has arrived nothing moves any more.
+    limits, its offset clipped to the corridor, never into the static margin), then the
+    movers make the next step's move with ``key``. Once the vehicle has arrived nothing
+    moves any more.
 
     Returns:
       ``(observation, state, frame)``.
@@ -1156,7 +1158,7 @@ def step(key, state: EnvState, action: Action, env: Env):
     st = state
     total = c.total
     _, e = c.along(st.sigma)
-    p = c.pose(st.sigma, st.offset)
+    p = c.pose(st.sigma, c.clip(st.sigma, st.offset))
     s_nom = _ground_speed(p, e, env, 1.0)
     s_nom = jnp.where(jnp.isfinite(s_nom), jnp.maximum(s_nom, 0.0), 0.0)  # as observed
     s_fast = _ground_speed(p, e, env, params.fast_factor)
@@ -1173,25 +1175,26 @@ def step(key, state: EnvState, action: Action, env: Env):
     speed_ground = jnp.where(k_new > 1.0, s_nom + (k_new - 1.0) / (params.fast_factor - 1.0)
                              * (s_fast - s_nom), k_new * s_nom)
     sigma_new = jnp.clip(st.sigma + speed_ground * dt, 0.0, total)
-    back = st.offset - jnp.clip(st.offset, -lat, lat)  # one step towards the track
-    # Stay inside the corridor; where it narrows faster than the vehicle can move back
-    # towards its track, wait there while moving back.
-    off_in = c.clip(sigma_new, off_new)
-    squeezed = jnp.abs(off_in - st.offset) > lat + SQUEEZE_TOL
-    sigma_new = jnp.where(squeezed, st.sigma, sigma_new)
-    off_new = jnp.where(squeezed, back, off_in)
+    # The offset kept in the state is the one the vehicle steers for; where the corridor is
+    # narrower, the vehicle is at the corridor's edge (Corridor.clip), as the prediction has
+    # it (Corridor.track). Before, the clipped offset was carried on, and where the corridor
+    # narrowed faster than aside_speed the vehicle was held in place while it moved back
+    # towards its track; the prediction modelled neither, and a patient vehicle passing a
+    # trapped mover 0.02 clear was pulled into it so (see docs/algorithm.md).
+    here = c.clip(st.sigma, st.offset)
+    back = here - jnp.clip(here, -lat, lat)  # one step from where it is towards the track
     # Off the track, keep the static margin: if the offset position is not clear, move
     # back towards the track instead (no jumps), and if even that is not clear, hold the
     # position along the track while returning.
-    ok1 = env.clear_at(c.pose(sigma_new, off_new)) >= env.margin
-    ok2 = env.clear_at(c.pose(sigma_new, back)) >= env.margin
+    ok1 = env.clear_at(c.pose(sigma_new, c.clip(sigma_new, off_new))) >= env.margin
+    ok2 = env.clear_at(c.pose(sigma_new, c.clip(sigma_new, back))) >= env.margin
     off_new = jnp.where(ok1, off_new, back)
     sigma_new = jnp.where(ok1 | ok2, sigma_new, st.sigma)
     sigma_new = jnp.where(arrived, total, sigma_new)
     t_new = st.t + dt
     done = (sigma_new >= total - ARRIVE_SIGMA) & (jnp.abs(off_new) < ARRIVE_OFFSET)
     arrived_t = jnp.where(arrived, st.arrived, jnp.where(done, t_new, jnp.inf))
-    q = c.pose(sigma_new, off_new)
+    q = c.pose(sigma_new, c.clip(sigma_new, off_new))
     q = jnp.where(jnp.isfinite(arrived_t), c.path[-1], q)
     # The movers' next move, unless the mission is over.
     pos, vel = _mov.advance(st.pos, st.vel, env.movers, key, dt, env.padded, *env.shape)

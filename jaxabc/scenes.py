@@ -233,7 +233,8 @@ def paper_movers(i: int, *, key=None, radius: float = 0.3, step: float = 0.3,
 # Seeds of jaxabc.scenes.random_movers: tune on the first set only, measure on the second.
 # The avoidance rules' defaults (jaxabc.avoidance.AvoidParams) were tuned on seeds 0-199;
 # later changes (the horizon, the trapped-mover test and prediction) also on seeds 200-499 and
-# 1000-1299 at the default density and 500-699 at density 0.28. Never on HELD_OUT_SEEDS.
+# 1000-1299 at the default density and 500-799 at density 0.28. Not on HELD_OUT_SEEDS, with
+# one exception: seed 10023 at density 0.28 was looked into once (docs/algorithm.md).
 TUNING_SEEDS = tuple(range(0, 200))
 HELD_OUT_SEEDS = tuple(range(10_000, 10_100))
 

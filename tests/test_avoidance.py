@@ -456,6 +456,39 @@ def test_offset_positions_move_continuously_round_a_sharp_bend():
         np.testing.assert_allclose(q[-1], [5.5 - off, 3.5], atol=1e-5)  # arc length 6
 
 
+def test_the_vehicle_is_where_the_prediction_puts_it_where_the_corridor_narrows():
+    """Stepping aside to the left along a channel that narrows (0.9 of room to 0.4) and widens
+    again: step() puts the vehicle where the prediction's track() puts the state's offset
+    (clipped to the corridor), keeps the margin (checked against a brute-force clearance),
+    and never holds it up. Before, the clipped offset was carried on and the vehicle was held
+    where the corridor narrowed faster than it could move sideways, so that it ended up
+    nearer its track than predicted."""
+    g = np.ones((5, 12), bool)
+    g[1:4, :] = False  # open water y in [1, 4]
+    g[1, 4:8] = True  # narrower over x in [4, 8]: y in [1, 3]
+    scene = jaxabc.Scene.from_grid(g, (0.5, 2.5), (11.5, 2.5), margin=0.1)
+    path = jnp.array([[0.5, 2.5], [11.5, 2.5]])
+    env = avoidance.make_env(scene, path, dt=DT, params=PARAMS)
+    c = env.corridor
+    _, st = avoidance.reset(jax.random.key(0), scene, env)
+    act = avoidance.Action(jnp.int32(ASIDE), jnp.float32(1.0), jnp.float32(1.0), jnp.int32(0))
+    stepj = jax.jit(lambda s: avoidance.step(jax.random.key(1), s, act, env))
+    qs, sig = [], []
+    for _ in range(95):
+        _, st, fr = stepj(st)
+        tx, ty = c.track(st.sigma, st.offset)
+        np.testing.assert_allclose(np.asarray(fr.usv), [float(tx), float(ty)], atol=1e-5)
+        qs.append(np.asarray(fr.usv))
+        sig.append(float(st.sigma))
+    qs = np.array(qs)
+    assert np.all(np.diff(sig) > 0.099)  # never held: 0.1 of arc length a step
+    assert ref.point_clearance(g, qs).min() >= 0.1 - 1e-5
+    x, y = qs[:, 0], qs[:, 1]
+    assert y[(x > 4.6) & (x < 7.4)].max() < 2.91  # at the narrow channel's margin ...
+    assert y[(x > 3.0) & (x < 3.4)].min() > 3.35  # ... 0.9 aside before it
+    assert y[x > 8.5].min() > 3.35  # ... and after it
+
+
 def test_after_arrival_nothing_moves(encounters):
     """The mission ends on arrival: every later row repeats the arrival state, also the rows
     the chunked loop never simulated (steps=300, arrival near step 165)."""
