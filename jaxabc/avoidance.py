@@ -278,7 +278,7 @@ class Vehicle(NamedTuple):
     s_nom: jax.Array  # () nominal speed over ground along e (the current included)
     k: jax.Array  # () speed factor now (1 = nominal)
     sigma: jax.Array  # () arc length along the path
-    offset: jax.Array  # () lateral offset from the path, left positive
+    offset: jax.Array  # () lateral offset steered for, left positive (p: clipped to the corridor)
     v0: jax.Array  # () through-water speed of the vehicle
 
 
@@ -1066,7 +1066,8 @@ class EnvState(NamedTuple):
     step (:func:`reset` makes step 0's move)."""
 
     sigma: jax.Array  # () arc length along the path
-    offset: jax.Array  # () lateral offset (left positive)
+    offset: jax.Array  # () lateral offset steered for (left positive; the vehicle is at it
+    #                    clipped to the corridor, Corridor.clip)
     k: jax.Array  # () speed factor
     pos: jax.Array  # (M, 2) movers
     vel: jax.Array  # (M, 2)
