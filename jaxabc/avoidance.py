@@ -825,7 +825,6 @@ CHUNK = 50  # simulation steps between checks for arrival
 DEFAULT_CROSSINGS = 4  # default steps: enough time to sail (H + W) this many times at unit speed
 ARRIVE_SIGMA = 1e-4  # arrived: this close to the path's end along it ...
 ARRIVE_OFFSET = 1e-3  # ... and this close to the track
-SQUEEZE_TOL = 1e-6  # unused since the vehicle is no longer held where the corridor narrows
 ROOM_FULL_TOL = 1e-3  # room to step aside counts as full within this of aside_offset
 PROGRESS = 0.25  # cells along the path beyond the last mark that count as progress (patience)
 _CHUNK = CHUNK  # old name
@@ -878,6 +877,11 @@ class Corridor(NamedTuple):
         b, _ = self.along(sig)
         nx, ny = self.normal(sig)
         return b + off * jnp.stack([nx, ny])
+
+    def position(self, sig, off):
+        """Where the vehicle is at arc length ``sig`` steering for offset ``off`` (scalars):
+        :meth:`pose` of ``off`` clipped to the corridor (:meth:`clip`)."""
+        return self.pose(sig, self.clip(sig, off))
 
     def sample(self, sig):
         """Corridor samples around arc length ``sig`` (any shape): ``(i0, i1, fraction)``."""
@@ -1094,7 +1098,7 @@ def observe(state: EnvState, env: Env) -> Observation:
     """The policy's :class:`Observation` of a state."""
     c, mv = env.corridor, env.movers
     _, e = c.along(state.sigma)
-    p = c.pose(state.sigma, c.clip(state.sigma, state.offset))
+    p = c.position(state.sigma, state.offset)
     s_nom = _ground_speed(p, e, env, 1.0)
     s_nom = jnp.where(jnp.isfinite(s_nom), jnp.maximum(s_nom, 0.0), 0.0)
     left, right = c.room(state.sigma)
@@ -1159,7 +1163,8 @@ def step(key, state: EnvState, action: Action, env: Env):
     st = state
     total = c.total
     _, e = c.along(st.sigma)
-    p = c.pose(st.sigma, c.clip(st.sigma, st.offset))
+    here = c.clip(st.sigma, st.offset)  # the offset the vehicle is at
+    p = c.pose(st.sigma, here)
     s_nom = _ground_speed(p, e, env, 1.0)
     s_nom = jnp.where(jnp.isfinite(s_nom), jnp.maximum(s_nom, 0.0), 0.0)  # as observed
     s_fast = _ground_speed(p, e, env, params.fast_factor)
@@ -1182,20 +1187,19 @@ def step(key, state: EnvState, action: Action, env: Env):
     # narrowed faster than aside_speed the vehicle was held in place while it moved back
     # towards its track; the prediction modelled neither, and a patient vehicle passing a
     # trapped mover 0.02 clear was pulled into it so (see docs/algorithm.md).
-    here = c.clip(st.sigma, st.offset)
     back = here - jnp.clip(here, -lat, lat)  # one step from where it is towards the track
     # Off the track, keep the static margin: if the offset position is not clear, move
     # back towards the track instead (no jumps), and if even that is not clear, hold the
     # position along the track while returning.
-    ok1 = env.clear_at(c.pose(sigma_new, c.clip(sigma_new, off_new))) >= env.margin
-    ok2 = env.clear_at(c.pose(sigma_new, c.clip(sigma_new, back))) >= env.margin
+    ok1 = env.clear_at(c.position(sigma_new, off_new)) >= env.margin
+    ok2 = env.clear_at(c.position(sigma_new, back)) >= env.margin
     off_new = jnp.where(ok1, off_new, back)
     sigma_new = jnp.where(ok1 | ok2, sigma_new, st.sigma)
     sigma_new = jnp.where(arrived, total, sigma_new)
     t_new = st.t + dt
     done = (sigma_new >= total - ARRIVE_SIGMA) & (jnp.abs(off_new) < ARRIVE_OFFSET)
     arrived_t = jnp.where(arrived, st.arrived, jnp.where(done, t_new, jnp.inf))
-    q = c.pose(sigma_new, c.clip(sigma_new, off_new))
+    q = c.position(sigma_new, off_new)
     q = jnp.where(jnp.isfinite(arrived_t), c.path[-1], q)
     # The movers' next move, unless the mission is over.
     pos, vel = _mov.advance(st.pos, st.vel, env.movers, key, dt, env.padded, *env.shape)
