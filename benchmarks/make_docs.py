@@ -86,6 +86,13 @@ def sections(quick: bool, peers_python: str | None):
         ("movers_suite_dense", "Moving obstacles: denser generated maps than the tuned ones, "
          "held-out seeds", "movers.py", ["--only", "suite", "--density", "0.28"]
          + (["--scenes", "3", "--rollouts", "20"] if q else [])),
+        ("movers_suite_fresh", "Moving obstacles: 100 more held-out seeds, measured once",
+         "movers.py", ["--only", "suite", "--seeds", "31000:31100", "--scenes", "100"]
+         + (["--scenes", "3", "--rollouts", "20"] if q else [])),
+        ("movers_suite_fresh_dense", "Moving obstacles: 100 more held-out seeds on denser "
+         "maps, measured once", "movers.py",
+         ["--only", "suite", "--seeds", "32000:32100", "--scenes", "100", "--density", "0.28"]
+         + (["--scenes", "3", "--rollouts", "20"] if q else [])),
         ("streaming", "Streaming 10,000 scenes through fixed-size chunks", "streaming.py",
          ["--n", "1000", "--unique", "100"] if q else []),
         ("devices", "solve_batch sharded over 1 and 2 devices", "devices.py",

@@ -401,7 +401,9 @@ def suite(args, emit):
              if args.suite == "held-out"
              else "TUNING_SEEDS, used for tuning the avoidance")
     if args.seeds:
-        which = f"--seeds {args.seeds}, counted as {args.suite} seeds by the caller"
+        which = (f"--seeds {args.seeds}, counted as {args.suite} seeds by the caller"
+                 + (" (jaxabc.scenes names the seeds used for tuning; these are not among "
+                    "them)" if args.suite == "held-out" else ""))
     emit(f"The {len(worst)} worst scenes above. success = reached the goal and never closer "
          "than a mover's radius. Winnable: jaxabc.hindsight.can_get_through finds a motion "
          "along the planned path (forward up to fast_factor, backwards up to -back_factor "

@@ -234,7 +234,9 @@ def paper_movers(i: int, *, key=None, radius: float = 0.3, step: float = 0.3,
 # The avoidance rules' defaults (jaxabc.avoidance.AvoidParams) were tuned on seeds 0-199;
 # later changes (the horizon, the trapped-mover test and prediction) also on seeds 200-499 and
 # 1000-1299 at the default density and 500-799 at density 0.28. Not on HELD_OUT_SEEDS, with
-# one exception: seed 10023 at density 0.28 was looked into once (docs/algorithm.md).
+# one exception: seed 10023 at density 0.28 was looked into once (docs/algorithm.md). Seeds
+# 31000-31099 (default density) and 32000-32099 (density 0.28) are held out too: measured once
+# (docs/benchmarks.md), never tuned on.
 TUNING_SEEDS = tuple(range(0, 200))
 HELD_OUT_SEEDS = tuple(range(10_000, 10_100))
 
