@@ -236,7 +236,8 @@ def paper_movers(i: int, *, key=None, radius: float = 0.3, step: float = 0.3,
 # 1000-1299 at the default density and 500-799 at density 0.28. Not on HELD_OUT_SEEDS, with
 # one exception: seed 10023 at density 0.28 was looked into once (docs/algorithm.md). Seeds
 # 31000-31099 (default density) and 32000-32099 (density 0.28) are held out too: measured once
-# (docs/benchmarks.md), never tuned on.
+# (docs/benchmarks.md), never tuned on. Seeds 30000-30049 (density 0.28) were measured once and
+# 30006 of them looked into (docs/algorithm.md, "What the remaining failures are").
 TUNING_SEEDS = tuple(range(0, 200))
 HELD_OUT_SEEDS = tuple(range(10_000, 10_100))
 
