@@ -27,6 +27,7 @@ def sections(quick: bool, peers_python: str | None):
     peers = ["--seeds", "1", "--batch", "8", "--repeats", "2"] if q else []
     if peers_python:
         peers += ["--peers-python", peers_python]
+    small = ["--scenes", "3", "--rollouts", "20"] if q else []  # the mover suites' quick sizes
     return [
         ("throughput", "Throughput and where the time goes", "throughput.py",
          ["--batch", "32", "--repeats", "2"] if q else ["--repeats", "3", "--large", "1024"]),
@@ -79,20 +80,17 @@ def sections(quick: bool, peers_python: str | None):
          "movers.py", ["--only", "plan"] + (["--plan-envs", "3", "--plan-repeats", "2"]
                                            if q else ["--plan-envs", "1,3"])),
         ("movers_suite", "Moving obstacles: generated scenes, held-out seeds", "movers.py",
-         ["--only", "suite"] + (["--scenes", "3", "--rollouts", "20"] if q else [])),
+         ["--only", "suite"] + small),
         ("movers_suite_2", "Moving obstacles: generated scenes, the second 50 held-out seeds",
-         "movers.py", ["--only", "suite", "--first", "50"]
-         + (["--scenes", "3", "--rollouts", "20"] if q else [])),
+         "movers.py", ["--only", "suite", "--first", "50"] + small),
         ("movers_suite_dense", "Moving obstacles: denser generated maps than the tuned ones, "
-         "held-out seeds", "movers.py", ["--only", "suite", "--density", "0.28"]
-         + (["--scenes", "3", "--rollouts", "20"] if q else [])),
+         "held-out seeds", "movers.py", ["--only", "suite", "--density", "0.28"] + small),
         ("movers_suite_fresh", "Moving obstacles: 100 more held-out seeds, measured once",
-         "movers.py", ["--only", "suite", "--seeds", "31000:31100", "--scenes", "100"]
-         + (["--scenes", "3", "--rollouts", "20"] if q else [])),
+         "movers.py", ["--only", "suite", "--seeds", "31000:31100"]
+         + (small or ["--scenes", "100"])),
         ("movers_suite_fresh_dense", "Moving obstacles: 100 more held-out seeds on denser "
-         "maps, measured once", "movers.py",
-         ["--only", "suite", "--seeds", "32000:32100", "--scenes", "100", "--density", "0.28"]
-         + (["--scenes", "3", "--rollouts", "20"] if q else [])),
+         "maps, measured once", "movers.py", ["--only", "suite", "--seeds", "32000:32100"]
+         + (small or ["--scenes", "100"]) + ["--density", "0.28"]),
         ("streaming", "Streaming 10,000 scenes through fixed-size chunks", "streaming.py",
          ["--n", "1000", "--unique", "100"] if q else []),
         ("devices", "solve_batch sharded over 1 and 2 devices", "devices.py",
