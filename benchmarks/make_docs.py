@@ -91,6 +91,16 @@ def sections(quick: bool, peers_python: str | None):
         ("movers_suite_fresh_dense", "Moving obstacles: 100 more held-out seeds on denser "
          "maps, measured once", "movers.py", ["--only", "suite", "--seeds", "32000:32100"]
          + (small or ["--scenes", "100"]) + ["--density", "0.28"]),
+        ("movers_suite_32", "Moving obstacles: larger generated maps (32x32), held-out "
+         "seeds, measured once", "movers.py", ["--only", "suite", "--seeds", "33000:33050",
+                                               "--shape", "32x32"] + small),
+        ("movers_suite_movingai", "Moving obstacles: a MovingAI map (random-32-32-10), "
+         "held-out seeds, measured once", "movers.py",
+         ["--only", "suite", "--seeds", "34000:34050", "--map", "random-32-32-10"] + small),
+        ("movers_suite_room", "Moving obstacles: a MovingAI map of rooms and one-cell doors "
+         "(room-64-64-8), held-out seeds, measured once", "movers.py",
+         ["--only", "suite", "--seeds", "35000:35030", "--map", "room"]
+         + (small or ["--scenes", "30"])),
         ("streaming", "Streaming 10,000 scenes through fixed-size chunks", "streaming.py",
          ["--n", "1000", "--unique", "100"] if q else []),
         ("devices", "solve_batch sharded over 1 and 2 devices", "devices.py",

@@ -1,7 +1,8 @@
 """Moving obstacles: the speed of many rollouts, and success on generated scenes.
 
     python benchmarks/movers.py [--speed-rollouts 1000] [--envs 1,3] [--suite held-out]
-                                [--scenes 50] [--rollouts 200] [--density 0.18] [--tiny]
+                                [--scenes 50] [--rollouts 200] [--density 0.18]
+                                [--shape 20x20 | --map random-32-32-10] [--tiny]
 
 * **speed**: ``--speed-rollouts`` rollouts of ``jaxabc.simulate`` on the built-in mover scenes
   ``jaxabc.scenes.paper_movers(i)`` (plan: ``jaxabc.solve``), once as the single vmapped call
@@ -15,7 +16,9 @@
   (``jaxabc.scenes.TUNING_SEEDS`` / ``HELD_OUT_SEEDS``), each planned with ``jaxabc.solve`` and
   executed ``--rollouts`` times with ``simulate_batch``: the worst scene, the 5th percentile
   and the mean success (``--density``: the maps' blocked fraction, to see the rules on
-  denser maps than the ones they were tuned on). ``reached`` and ``collided`` are checked
+  denser maps than the ones they were tuned on; ``--shape``: their size; ``--map``: a
+  MovingAI map of ``../shared/data`` instead, the movers placed by
+  ``jaxabc.scenes.add_movers``). ``reached`` and ``collided`` are checked
   against an independent distance-to-goal and separation computation on the returned
   trajectories. Every rollout
   that did not succeed is judged by ``jaxabc.hindsight.can_get_through`` on the movers'
@@ -282,6 +285,47 @@ def plan(args, emit):
     emit("")
 
 
+MOVINGAI = ROOT.parent / "shared" / "data" / "movingai"
+MAPS = {  # --map name: (map file, scen file), as benchmarks/movingai.py
+    "random-32-32-10": ("random-32-32-10.map", "random-32-32-10-random-1.scen"),
+    "arena": ("arena.map", "arena.map.scen"),
+    "room": ("room-64-64-8.map", "room-64-64-8-even-1.scen"),
+}
+
+
+def _scene_maker(args):
+    """``(seed -> scene, how the scenes are made)`` for the suite: jaxabc.scenes.random_movers
+    on generated maps of ``--shape``, or with ``--map`` jaxabc.scenes.add_movers on a MovingAI
+    map, the start and goal of one of its longer scenario rows (those of at least half the
+    longest optimal length; row ``seed mod count`` of them, in file order)."""
+    if args.map is None:
+        def make(seed):
+            return jaxabc.scenes.random_movers(jax.random.key(seed), args.shape,
+                                               density=args.density)
+
+        return make, (f"jaxabc.scenes.random_movers(jax.random.key(seed), "
+                      f"{tuple(args.shape)}, density={args.density:g})")
+    from jaxabc import io as jio
+
+    map_file, scen_file = MAPS[args.map]
+    if not (MOVINGAI / map_file).exists():
+        sys.exit(f"--map {args.map}: {MOVINGAI / map_file} not found (../shared/data)")
+    grid = jio.read_map(MOVINGAI / map_file)
+    scen = jio.read_scen(MOVINGAI / scen_file)
+    top = max(s.optimal_length for s in scen)
+    rows = [s for s in scen if s.optimal_length >= 0.5 * top]
+
+    def make(seed):
+        s = rows[seed % len(rows)]
+        base = jaxabc.Scene.from_grid(grid, s.start, s.goal)
+        return jaxabc.scenes.add_movers(jax.random.key(seed), base)
+
+    return make, (f"jaxabc.scenes.add_movers(jax.random.key(seed), scene) on the MovingAI map "
+                  f"{map_file} ({grid.shape[0]}x{grid.shape[1]}), its start and goal those of "
+                  f"row seed mod {len(rows)} of the {len(rows)} rows of {scen_file} whose "
+                  f"optimal length is at least half the longest ({top:.1f}), default margin")
+
+
 def suite(args, emit):
     from jaxabc import hindsight
 
@@ -302,9 +346,9 @@ def suite(args, emit):
     unwin_coll = {sp: 0 for sp in spares}
     t_all = time.perf_counter()
     t_judge = 0.0
+    make_scene, scenes_note = _scene_maker(args)
     for seed in seeds:
-        scene = jaxabc.scenes.random_movers(jax.random.key(seed), args.shape,
-                                            density=args.density)
+        scene = make_scene(seed)
         plan = jaxabc.solve(scene, key=jax.random.key(0))
         untrapped = jaxabc.block_trapped(scene)
         blocked = scene.movers.count - untrapped.movers.count
@@ -414,9 +458,8 @@ def suite(args, emit):
          "clear: jaxabc.hindsight.could_stay_clear finds such a motion that keeps the "
          "separation for the whole rollout, arriving or not (waiting included). 'worst scene' "
          "etc. of a winnable row are over the scenes with a winnable rollout ('-' in the "
-         "last column: none of the scene's rollouts was winnable). Scenes: "
-         f"jaxabc.scenes.random_movers(jax.random.key(seed), {tuple(args.shape)}, "
-         f"density={args.density:g}); seeds: "
+         f"last column: none of the scene's rollouts was winnable). Scenes: {scenes_note}; "
+         "seeds: "
          f"{which}, {len(seeds)} of them ({seeds[0]}..{seeds[-1]}). Plans: jaxabc.solve, "
          f"default Config. Wall time of the suite: {wall:.0f} s, of which the hindsight "
          f"search {t_judge:.0f} s (shared machine).")
@@ -441,6 +484,11 @@ def main():
     ap.add_argument("--rollouts", type=int, default=200)
     ap.add_argument("--density", type=float, default=0.18,
                     help="blocked fraction of the suite's maps (random_movers' default 0.18)")
+    ap.add_argument("--shape", default="20x20",
+                    help="HxW of the suite's generated maps (random_movers' default 20x20)")
+    ap.add_argument("--map", default=None, choices=sorted(MAPS),
+                    help="a MovingAI map of ../shared/data for the suite instead of generated "
+                         "ones (jaxabc.scenes.add_movers places the movers)")
     ap.add_argument("--plan-envs", default="1,2,3,4", help="built-in mover scenes to plan")
     ap.add_argument("--plan-baseline", default="8ba02d9",
                     help="git revision of jaxabc/cost.py for 'iabc before'")
@@ -450,7 +498,11 @@ def main():
     args = ap.parse_args()
     args.envs = [int(x) for x in args.envs.split(",")]
     args.plan_envs = [int(x) for x in args.plan_envs.split(",")]
-    args.shape = (20, 20)
+    try:
+        args.shape = tuple(int(x) for x in args.shape.lower().split("x"))
+        assert len(args.shape) == 2
+    except (ValueError, AssertionError):
+        ap.error(f"--shape: expected HxW, e.g. 32x32, got {args.shape!r}")
     if args.tiny:
         args.speed_rollouts, args.envs, args.scenes, args.rollouts = 16, [3], 2, 8
         args.plan_envs, args.plan_repeats = [3], 2

@@ -237,7 +237,10 @@ def paper_movers(i: int, *, key=None, radius: float = 0.3, step: float = 0.3,
 # one exception: seed 10023 at density 0.28 was looked into once (docs/algorithm.md). Seeds
 # 31000-31099 (default density) and 32000-32099 (density 0.28) are held out too: measured once
 # (docs/benchmarks.md), never tuned on. Seeds 30000-30049 (density 0.28) were measured once and
-# 30006 of them looked into (docs/algorithm.md, "What the remaining failures are").
+# 30006 of them looked into (docs/algorithm.md, "What the remaining failures are"). Held out
+# on other maps, measured once: seeds 33000-33049 of random_movers on 32 x 32 maps, and
+# add_movers seeds 34000-34049 on MovingAI's random-32-32-10 and 35000-35029 on room-64-64-8
+# (benchmarks/movers.py --map).
 TUNING_SEEDS = tuple(range(0, 200))
 HELD_OUT_SEEDS = tuple(range(10_000, 10_100))
 
@@ -255,6 +258,78 @@ def _blocks(rng, h, w, density):
     return g
 
 
+def _check_mover_args(movers, radius, speed, walkers, on_route, turn_time):
+    lo, hi = movers
+    if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer))
+            and 1 <= lo <= hi):
+        raise ValueError(f"movers: expected integers 1 <= low <= high, got {movers!r}")
+    for name, (a, b) in (("radius", radius), ("speed", speed)):
+        if not 0 < a <= b:
+            raise ValueError(f"{name}: expected 0 < low <= high, got {(a, b)!r}")
+    for name, p in (("walkers", walkers), ("on_route", on_route)):
+        if not 0 <= p <= 1:
+            raise ValueError(f"{name}: must be in [0, 1], got {p!r}")
+    if not (np.isfinite(turn_time) and turn_time > 0):
+        raise ValueError(f"turn_time: must be a finite number > 0, got {turn_time!r}")
+
+
+def _place_movers(rng, key, g, start, goal, max_steps, movers, radius, speed, walkers,
+                  on_route, turn_time):
+    """Movers along a shortest grid route of ``g`` from ``start`` to ``goal`` (the placement
+    of :func:`random_movers`, drawing from ``rng``), padded to ``movers[1]`` slots; None when
+    the goal cannot be reached within ``max_steps`` route steps or the movers do not fit."""
+    from jaxabc.movers import Movers
+
+    h, w = g.shape
+    lo, hi = movers
+    pts, _, ok = _route(g, np.asarray(start, np.float32), np.asarray(goal, np.float32),
+                        max_steps)
+    if not bool(ok):
+        return None
+    route = np.unique(np.asarray(pts), axis=0)
+    rows, cols = np.nonzero(~g)
+    gp = np.pad(g, 1, constant_values=True)
+    open4 = ~(gp[rows, cols + 1] | gp[rows + 2, cols + 1] | gp[rows + 1, cols]
+              | gp[rows + 1, cols + 2])
+    centres = np.stack([cols + 0.5, h - rows - 0.5], -1)
+    d_route = np.min(np.linalg.norm(centres[:, None] - route[None], axis=-1), 1)
+    far = ((np.linalg.norm(centres - start, axis=1) > 3)
+           & (np.linalg.norm(centres - goal, axis=1) > 3))
+    on = np.nonzero(far & (d_route < 0.5))[0]
+    near = np.nonzero(far & open4 & (d_route >= 0.5) & (d_route <= 2.5))[0]
+    n = int(rng.integers(lo, hi + 1))
+    rad = rng.uniform(radius[0], radius[1], n)
+    chosen = []
+    for j in range(n):
+        pool = on if (rng.random() < on_route or near.size == 0) else near
+        for c in rng.permutation(pool):
+            q = centres[c]
+            if all(np.linalg.norm(q - p) >= 2 * (rad[j] + r) + 0.5
+                   for p, r in zip(chosen, rad[:len(chosen)], strict=False)):
+                chosen.append(q)
+                break
+        else:
+            break
+    if len(chosen) < n:
+        return None
+    pos = np.array(chosen, np.float32)
+    sp = rng.uniform(speed[0], speed[1], n).astype(np.float32)
+    walk = rng.random(n) < walkers
+    ang = rng.uniform(0, 2 * np.pi, n)
+    vel = (np.stack([np.cos(ang), np.sin(ang)], -1) * sp[:, None]).astype(np.float32)
+    wk = jax.random.fold_in(key, 1)
+    mw = Movers.random_walk(pos, radius=rad, step=sp, turn_time=turn_time, key=wk)
+    mc = Movers.constant_velocity(pos, vel, radius=rad)
+    mv = Movers(*(np.where(walk.reshape((-1,) + (1,) * (np.ndim(a) - 1)), a, b)
+                  for a, b in zip(mw, mc, strict=True)))
+    return mv.pad(int(hi))
+
+
+def _rng(key):
+    seed = np.asarray(jax.random.key_data(key)).ravel()
+    return np.random.default_rng([int(x) for x in seed])
+
+
 def random_movers(key, shape=(20, 20), density: float = 0.18, *, movers=(3, 6),
                   radius=(0.3, 0.5), speed=(0.2, 0.4), walkers: float = 0.7,
                   on_route: float = 0.5, turn_time: float = 2.0,
@@ -269,7 +344,8 @@ def random_movers(key, shape=(20, 20), density: float = 0.18, *, movers=(3, 6),
     in free water with room to move, and at least ``2 (r_1 + r_2) + 0.5`` apart. A fraction
     ``walkers`` are random walkers (:meth:`jaxabc.Movers.random_walk`), the others move at
     constant velocity in a random direction. The movers are padded to ``movers[1]`` slots, so
-    that every scene of one call signature batches and compiles alike.
+    that every scene of one call signature batches and compiles alike. :func:`add_movers`
+    places movers the same way on a map of your own.
 
     Args:
       key: a JAX PRNG key; the scene is a deterministic function of it.
@@ -290,68 +366,81 @@ def random_movers(key, shape=(20, 20), density: float = 0.18, *, movers=(3, 6),
       >>> 3 <= sc.movers.count <= 6
       True
     """
-    from jaxabc.movers import Movers
-
     h, w = (int(s) for s in shape)
     if h < 8 or w < 8:
         raise ValueError(f"shape: need at least 8 x 8, got {shape!r}")
     if not 0 <= density <= 0.5:
         raise ValueError(f"density: must be in [0, 0.5], got {density!r}")
-    lo, hi = movers
-    if not (isinstance(lo, (int, np.integer)) and isinstance(hi, (int, np.integer))
-            and 1 <= lo <= hi):
-        raise ValueError(f"movers: expected integers 1 <= low <= high, got {movers!r}")
-    for name, (a, b) in (("radius", radius), ("speed", speed)):
-        if not 0 < a <= b:
-            raise ValueError(f"{name}: expected 0 < low <= high, got {(a, b)!r}")
-    for name, p in (("walkers", walkers), ("on_route", on_route)):
-        if not 0 <= p <= 1:
-            raise ValueError(f"{name}: must be in [0, 1], got {p!r}")
-    seed = np.asarray(jax.random.key_data(key)).ravel()
-    rng = np.random.default_rng([int(x) for x in seed])
+    _check_mover_args(movers, radius, speed, walkers, on_route, turn_time)
+    rng = _rng(key)
     start, goal = np.array([0.5, h - 0.5]), np.array([w - 0.5, 0.5])
     for _ in range(max_tries):
         g = _blocks(rng, h, w, density)
         g[:2, :2] = False
         g[-2:, -2:] = False
-        pts, _, ok = _route(g, start.astype(np.float32), goal.astype(np.float32), 2 * (h + w))
-        if not bool(ok):
-            continue
-        route = np.unique(np.asarray(pts), axis=0)
-        rows, cols = np.nonzero(~g)
-        gp = np.pad(g, 1, constant_values=True)
-        open4 = ~(gp[rows, cols + 1] | gp[rows + 2, cols + 1] | gp[rows + 1, cols]
-                  | gp[rows + 1, cols + 2])
-        centres = np.stack([cols + 0.5, h - rows - 0.5], -1)
-        d_route = np.min(np.linalg.norm(centres[:, None] - route[None], axis=-1), 1)
-        far = ((np.linalg.norm(centres - start, axis=1) > 3)
-               & (np.linalg.norm(centres - goal, axis=1) > 3))
-        on = np.nonzero(far & (d_route < 0.5))[0]
-        near = np.nonzero(far & open4 & (d_route >= 0.5) & (d_route <= 2.5))[0]
-        n = int(rng.integers(lo, hi + 1))
-        rad = rng.uniform(radius[0], radius[1], n)
-        chosen = []
-        for j in range(n):
-            pool = on if (rng.random() < on_route or near.size == 0) else near
-            for c in rng.permutation(pool):
-                q = centres[c]
-                if all(np.linalg.norm(q - p) >= 2 * (rad[j] + r) + 0.5
-                       for p, r in zip(chosen, rad[:len(chosen)], strict=False)):
-                    chosen.append(q)
-                    break
-            else:
-                break
-        if len(chosen) < n:
-            continue
-        pos = np.array(chosen, np.float32)
-        sp = rng.uniform(speed[0], speed[1], n).astype(np.float32)
-        walk = rng.random(n) < walkers
-        ang = rng.uniform(0, 2 * np.pi, n)
-        vel = (np.stack([np.cos(ang), np.sin(ang)], -1) * sp[:, None]).astype(np.float32)
-        wk = jax.random.fold_in(key, 1)
-        mw = Movers.random_walk(pos, radius=rad, step=sp, turn_time=turn_time, key=wk)
-        mc = Movers.constant_velocity(pos, vel, radius=rad)
-        mv = Movers(*(np.where(walk.reshape((-1,) + (1,) * (np.ndim(a) - 1)), a, b)
-                      for a, b in zip(mw, mc, strict=True)))
-        return Scene.from_grid(g, start, goal, margin=margin, movers=mv.pad(int(hi)))
+        mv = _place_movers(rng, key, g, start, goal, 2 * (h + w), movers, radius, speed,
+                           walkers, on_route, turn_time)
+        if mv is not None:
+            return Scene.from_grid(g, start, goal, margin=margin, movers=mv)
     raise RuntimeError(f"no {shape} map with {movers} movers in {max_tries} tries")
+
+
+def add_movers(key, scene: Scene, *, movers=(3, 6), radius=(0.3, 0.5), speed=(0.2, 0.4),
+               walkers: float = 0.7, on_route: float = 0.5, turn_time: float = 2.0,
+               max_tries: int = 200) -> Scene:
+    """``scene`` with random movers placed where they matter, as :func:`random_movers` places
+    them on its generated maps: along a shortest 8-connected grid route from the scene's start
+    to its goal, a fraction ``on_route`` on the route itself and the others within 2.5 cells
+    of it, never within 3 cells of the start or the goal, at least ``2 (r_1 + r_2) + 0.5``
+    apart. Use it to try the avoidance on a map of your own (a MovingAI map, a chart's land
+    mask). The grid, start, goal, margin, current and speed are kept; the movers are padded to
+    ``movers[1]`` slots.
+
+    Args:
+      key: a JAX PRNG key; the movers are a deterministic function of it and the scene.
+      scene: an unbatched :class:`jaxabc.Scene` without movers.
+      movers, radius, speed, walkers, on_route, turn_time: as :func:`random_movers`.
+      max_tries: placements tried (each a new random draw) before giving up.
+
+    Raises:
+      ValueError: bad arguments, a batched scene or one that has movers already;
+        RuntimeError: the goal cannot be reached on the grid, or no placement of the movers
+        fitted in ``max_tries`` tries (too little free water on or near the route more than
+        3 cells from the start and the goal).
+
+    Examples:
+      >>> import jax, numpy as np, jaxabc
+      >>> sc = jaxabc.Scene.from_grid(np.zeros((12, 16), bool), (0.5, 11.5), (15.5, 0.5))
+      >>> sc = jaxabc.scenes.add_movers(jax.random.key(0), sc, movers=(2, 4))
+      >>> 2 <= sc.movers.count <= 4, sc.movers.pos.shape
+      (True, (4, 2))
+    """
+    if not isinstance(scene, Scene):
+        raise ValueError(f"scene: expected a jaxabc.Scene, got {type(scene).__name__}")
+    if np.ndim(scene.grid) != 2:
+        raise ValueError(f"scene: expected an unbatched scene, got grid shape "
+                         f"{np.shape(scene.grid)}")
+    if int(np.sum(np.asarray(scene.movers.mask))) > 0:
+        raise ValueError("scene: has movers already; add_movers places all of a scene's movers")
+    _check_mover_args(movers, radius, speed, walkers, on_route, turn_time)
+    if isinstance(max_tries, bool) or not isinstance(max_tries, (int, np.integer)) \
+            or max_tries < 1:
+        raise ValueError(f"max_tries: expected an integer >= 1, got {max_tries!r}")
+    g = np.asarray(scene.grid, bool)
+    h, w = g.shape
+    start = np.asarray(scene.start, np.float64)
+    goal = np.asarray(scene.goal, np.float64)
+    # A route visits each free cell at most once: h * w steps always suffice.
+    steps = h * w
+    if not bool(_route(g, np.asarray(start, np.float32), np.asarray(goal, np.float32),
+                       steps)[2]):
+        raise RuntimeError("scene: the goal cannot be reached from the start on the grid")
+    rng = _rng(key)
+    for _ in range(max_tries):
+        mv = _place_movers(rng, key, g, start, goal, steps, movers, radius, speed, walkers,
+                           on_route, turn_time)
+        if mv is not None:
+            return scene.replace(movers=type(scene.movers)(*(jax.numpy.asarray(a)
+                                                             for a in mv)))
+    raise RuntimeError(f"no placement of {movers} movers on or near the route in {max_tries} "
+                       "tries: too little free water more than 3 cells from the start and goal")

@@ -414,6 +414,81 @@ def test_random_movers_places_movers_where_they_matter():
         jaxabc.scenes.random_movers(jax.random.key(0), radius=(0.0, 0.3))
 
 
+
+def _add_movers_map():
+    """A 16 x 24 map with a few walls (row 0 at the top), start top-left, goal bottom-right."""
+    g = np.zeros((16, 24), bool)
+    g[3:12, 6] = True
+    g[5:16, 12] = True
+    g[0:9, 17] = True
+    g[12, 15:21] = True
+    return g
+
+
+def test_add_movers_places_movers_on_a_map_of_your_own():
+    g = _add_movers_map()
+    base = jaxabc.Scene.from_grid(g, (0.5, 15.5), (23.5, 0.5), margin=0.2, usv_speed=1.5)
+    h, w = g.shape
+    # Independent: cells on some shortest 8-connected route (no corner cutting), by Dijkstra.
+    d_start = ref.octile_distances(g, (0, 0))
+    d_goal = ref.octile_distances(g, (h - 1, w - 1))
+    best = d_start[h - 1, w - 1]
+    on_cells = np.argwhere(np.abs(d_start + d_goal - best) < 1e-6)
+    on_xy = np.stack([on_cells[:, 1] + 0.5, h - on_cells[:, 0] - 0.5], -1)
+    on_route = 0
+    for seed in range(3):
+        sc = jaxabc.scenes.add_movers(jax.random.key(seed), base, movers=(3, 5))
+        for f in ("grid", "start", "goal", "margin", "usv_speed", "current", "sdf"):
+            np.testing.assert_array_equal(np.asarray(getattr(sc, f)), np.asarray(getattr(base, f)))
+        mv = sc.movers
+        live = np.asarray(mv.mask)
+        assert live.shape == (5,) and 3 <= live.sum() <= 5 and sc.movers.count == live.sum()
+        pos = np.asarray(mv.pos)[live]
+        rad = np.asarray(mv.radius)[live]
+        assert np.all((rad >= 0.3) & (rad <= 0.5))
+        for p in (np.asarray(sc.start), np.asarray(sc.goal)):
+            assert np.linalg.norm(pos - p, axis=1).min() > 3.0
+        assert np.all(ref.point_clearance(g, pos) >= rad - 1e-6)  # free water (brute force)
+        d = np.linalg.norm(pos[:, None] - on_xy[None], axis=-1).min(1)
+        assert d.max() <= 2.5 + 1e-6  # near a shortest route
+        on_route += int(np.sum(d < 1e-6))
+        for i in range(len(pos)):
+            for j in range(i):
+                assert np.linalg.norm(pos[i] - pos[j]) >= 2 * (rad[i] + rad[j]) + 0.5 - 1e-5
+        if seed == 0:  # a deterministic function of the key and the scene
+            again = jaxabc.scenes.add_movers(jax.random.key(seed), base, movers=(3, 5))
+            for a, b in zip(again.movers, mv, strict=True):
+                np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+            runs = jaxabc.simulate_batch(sc, jaxabc.solve(sc, key=jax.random.key(0)).path,
+                                         jax.random.split(jax.random.key(1), 2))
+            assert runs.movers.shape[2] == 5  # the scene simulates as it is
+    assert on_route > 0
+
+
+def test_add_movers_errors():
+    g = _add_movers_map()
+    base = jaxabc.Scene.from_grid(g, (0.5, 15.5), (23.5, 0.5))
+    key = jax.random.key(0)
+    with pytest.raises(ValueError, match="^scene: has movers"):
+        jaxabc.scenes.add_movers(key, jaxabc.scenes.add_movers(key, base))
+    with pytest.raises(ValueError, match="^scene: expected an unbatched"):
+        jaxabc.scenes.add_movers(key, jaxabc.stack_scenes([base, base]))
+    with pytest.raises(ValueError, match="^scene: expected a jaxabc.Scene"):
+        jaxabc.scenes.add_movers(key, g)
+    with pytest.raises(ValueError, match="^max_tries"):
+        jaxabc.scenes.add_movers(key, base, max_tries=0)
+    with pytest.raises(ValueError, match="^radius"):
+        jaxabc.scenes.add_movers(key, base, radius=(0.5, 0.3))
+    with pytest.raises(ValueError, match="^turn_time"):
+        jaxabc.scenes.add_movers(key, base, turn_time=0.0)
+    walled = g.copy()
+    walled[:, 12] = True
+    with pytest.raises(RuntimeError, match="cannot be reached"):
+        jaxabc.scenes.add_movers(key, jaxabc.Scene.from_grid(walled, (0.5, 15.5), (23.5, 0.5)))
+    close = jaxabc.Scene.from_grid(g, (0.5, 15.5), (3.5, 15.5))  # no water 3 cells from both
+    with pytest.raises(RuntimeError, match="no placement"):
+        jaxabc.scenes.add_movers(key, close, max_tries=3)
+
 # --- trapped movers -----------------------------------------------------------------------
 
 
