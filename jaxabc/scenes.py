@@ -292,7 +292,7 @@ def _place_movers(rng, key, g, start, goal, max_steps, movers, radius, speed, wa
     open4 = ~(gp[rows, cols + 1] | gp[rows + 2, cols + 1] | gp[rows + 1, cols]
               | gp[rows + 1, cols + 2])
     centres = np.stack([cols + 0.5, h - rows - 0.5], -1)
-    d_route = np.min(np.linalg.norm(centres[:, None] - route[None], axis=-1), 1)
+    d_route = _nearest_distance(centres, route)
     far = ((np.linalg.norm(centres - start, axis=1) > 3)
            & (np.linalg.norm(centres - goal, axis=1) > 3))
     on = np.nonzero(far & (d_route < 0.5))[0]
@@ -323,6 +323,17 @@ def _place_movers(rng, key, g, start, goal, max_steps, movers, radius, speed, wa
     mv = Movers(*(np.where(walk.reshape((-1,) + (1,) * (np.ndim(a) - 1)), a, b)
                   for a, b in zip(mw, mc, strict=True)))
     return mv.pad(int(hi))
+
+
+def _nearest_distance(points, targets, chunk: int = 64):
+    """``(N,)`` distance from each of ``points`` to the nearest of ``targets``, brute force
+    over chunks of the targets (bounded memory on large maps; the same values as over all at
+    once)."""
+    best = np.full(points.shape[0], np.inf)
+    for i in range(0, targets.shape[0], chunk):
+        d = np.linalg.norm(points[:, None] - targets[None, i:i + chunk], axis=-1)
+        best = np.minimum(best, np.min(d, 1))
+    return best
 
 
 def _rng(key):
