@@ -97,6 +97,9 @@ def sections(quick: bool, peers_python: str | None):
         ("movers_suite_movingai", "Moving obstacles: a MovingAI map (random-32-32-10), "
          "held-out seeds, measured once", "movers.py",
          ["--only", "suite", "--seeds", "34000:34050", "--map", "random-32-32-10"] + small),
+        ("movers_suite_arena", "Moving obstacles: a MovingAI map (arena, 49x49), held-out "
+         "seeds, measured once", "movers.py",
+         ["--only", "suite", "--seeds", "36000:36050", "--map", "arena"] + small),
         ("movers_suite_room", "Moving obstacles: a MovingAI map of rooms and one-cell doors "
          "(room-64-64-8), held-out seeds, measured once", "movers.py",
          ["--only", "suite", "--seeds", "35000:35030", "--map", "room"]

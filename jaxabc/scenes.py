@@ -239,8 +239,8 @@ def paper_movers(i: int, *, key=None, radius: float = 0.3, step: float = 0.3,
 # (docs/benchmarks.md), never tuned on. Seeds 30000-30049 (density 0.28) were measured once and
 # 30006 of them looked into (docs/algorithm.md, "What the remaining failures are"). Held out
 # on other maps, measured once: seeds 33000-33049 of random_movers on 32 x 32 maps, and
-# add_movers seeds 34000-34049 on MovingAI's random-32-32-10 and 35000-35029 on room-64-64-8
-# (benchmarks/movers.py --map).
+# add_movers seeds 34000-34049 on MovingAI's random-32-32-10, 36000-36049 on arena and
+# 35000-35029 on room-64-64-8 (benchmarks/movers.py --map).
 TUNING_SEEDS = tuple(range(0, 200))
 HELD_OUT_SEEDS = tuple(range(10_000, 10_100))
 
