@@ -400,7 +400,9 @@ def suite(args, emit):
                        for sp in spares]))
     wall = time.perf_counter() - t_all
     succ = np.array(succ)
-    emit(f"### Success on generated scenes: {args.suite} seeds, {len(seeds)} scenes x "
+    where = ("generated scenes" if args.map is None
+             else f"MovingAI's {args.map} with generated movers")
+    emit(f"### Success on {where}: {args.suite} seeds, {len(seeds)} scenes x "
          f"{args.rollouts} rollouts\n")
 
     def stats(x):
