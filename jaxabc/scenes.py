@@ -240,7 +240,8 @@ def paper_movers(i: int, *, key=None, radius: float = 0.3, step: float = 0.3,
 # 30006 of them looked into (docs/algorithm.md, "What the remaining failures are"). Held out
 # on other maps, measured once: seeds 33000-33049 of random_movers on 32 x 32 maps, and
 # add_movers seeds 34000-34049 on MovingAI's random-32-32-10, 36000-36049 on arena and
-# 35000-35029 on room-64-64-8 (benchmarks/movers.py --map).
+# 35000-35029 on room-64-64-8 (benchmarks/movers.py --map). Seed 20000 at density 0.28 (of
+# 20000-20099, measured at 50 rollouts) and room seed 35024 were looked into afterwards.
 TUNING_SEEDS = tuple(range(0, 200))
 HELD_OUT_SEEDS = tuple(range(10_000, 10_100))
 
