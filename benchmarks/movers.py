@@ -285,12 +285,13 @@ def plan(args, emit):
     emit("")
 
 
-MOVINGAI = ROOT.parent / "shared" / "data" / "movingai"
-MAPS = {  # --map name: (map file, scen file), as benchmarks/movingai.py
-    "random-32-32-10": ("random-32-32-10.map", "random-32-32-10-random-1.scen"),
-    "arena": ("arena.map", "arena.map.scen"),
-    "room": ("room-64-64-8.map", "room-64-64-8-even-1.scen"),
-}
+def _movingai():
+    """benchmarks/movingai.py (its MAPS and DATA: the MovingAI files of ../shared/data)."""
+    try:
+        import movingai
+    except ImportError:  # run as a module
+        from benchmarks import movingai
+    return movingai
 
 
 def _scene_maker(args):
@@ -307,11 +308,12 @@ def _scene_maker(args):
                       f"{tuple(args.shape)}, density={args.density:g})")
     from jaxabc import io as jio
 
-    map_file, scen_file = MAPS[args.map]
-    if not (MOVINGAI / map_file).exists():
-        sys.exit(f"--map {args.map}: {MOVINGAI / map_file} not found (../shared/data)")
-    grid = jio.read_map(MOVINGAI / map_file)
-    scen = jio.read_scen(MOVINGAI / scen_file)
+    mai = _movingai()
+    map_file, scen_file = mai.MAPS[args.map]
+    if not (mai.DATA / map_file).exists():
+        sys.exit(f"--map {args.map}: {mai.DATA / map_file} not found (../shared/data)")
+    grid = jio.read_map(mai.DATA / map_file)
+    scen = jio.read_scen(mai.DATA / scen_file)
     top = max(s.optimal_length for s in scen)
     rows = [s for s in scen if s.optimal_length >= 0.5 * top]
 
@@ -488,7 +490,7 @@ def main():
                     help="blocked fraction of the suite's maps (random_movers' default 0.18)")
     ap.add_argument("--shape", default="20x20",
                     help="HxW of the suite's generated maps (random_movers' default 20x20)")
-    ap.add_argument("--map", default=None, choices=sorted(MAPS),
+    ap.add_argument("--map", default=None, choices=list(_movingai().MAPS),
                     help="a MovingAI map of ../shared/data for the suite instead of generated "
                          "ones (jaxabc.scenes.add_movers places the movers)")
     ap.add_argument("--plan-envs", default="1,2,3,4", help="built-in mover scenes to plan")

@@ -274,15 +274,12 @@ def _check_mover_args(movers, radius, speed, walkers, on_route, turn_time):
         raise ValueError(f"turn_time: must be a finite number > 0, got {turn_time!r}")
 
 
-def _place_movers(rng, key, g, start, goal, max_steps, movers, radius, speed, walkers,
-                  on_route, turn_time):
-    """Movers along a shortest grid route of ``g`` from ``start`` to ``goal`` (the placement
-    of :func:`random_movers`, drawing from ``rng``), padded to ``movers[1]`` slots; None when
-    the goal cannot be reached within ``max_steps`` route steps or the movers do not fit."""
-    from jaxabc.movers import Movers
-
+def _candidates(g, start, goal, max_steps):
+    """Where :func:`random_movers` may place movers on ``g``: ``(cell centres, indices of those
+    on a shortest grid route from ``start`` to ``goal``, indices of those near it)``, more
+    than 3 cells from the start and the goal; None when the goal cannot be reached within
+    ``max_steps`` route steps."""
     h, w = g.shape
-    lo, hi = movers
     pts, _, ok = _route(g, np.asarray(start, np.float32), np.asarray(goal, np.float32),
                         max_steps)
     if not bool(ok):
@@ -298,6 +295,16 @@ def _place_movers(rng, key, g, start, goal, max_steps, movers, radius, speed, wa
            & (np.linalg.norm(centres - goal, axis=1) > 3))
     on = np.nonzero(far & (d_route < 0.5))[0]
     near = np.nonzero(far & open4 & (d_route >= 0.5) & (d_route <= 2.5))[0]
+    return centres, on, near
+
+
+def _draw_movers(rng, key, candidates, movers, radius, speed, walkers, on_route, turn_time):
+    """Movers drawn from ``rng`` at the ``candidates`` of :func:`_candidates` (the placement
+    of :func:`random_movers`), padded to ``movers[1]`` slots; None when they do not fit."""
+    from jaxabc.movers import Movers
+
+    centres, on, near = candidates
+    lo, hi = movers
     n = int(rng.integers(lo, hi + 1))
     rad = rng.uniform(radius[0], radius[1], n)
     chosen = []
@@ -390,8 +397,9 @@ def random_movers(key, shape=(20, 20), density: float = 0.18, *, movers=(3, 6),
         g = _blocks(rng, h, w, density)
         g[:2, :2] = False
         g[-2:, -2:] = False
-        mv = _place_movers(rng, key, g, start, goal, 2 * (h + w), movers, radius, speed,
-                           walkers, on_route, turn_time)
+        cand = _candidates(g, start, goal, 2 * (h + w))
+        mv = None if cand is None else _draw_movers(rng, key, cand, movers, radius, speed,
+                                                    walkers, on_route, turn_time)
         if mv is not None:
             return Scene.from_grid(g, start, goal, margin=margin, movers=mv)
     raise RuntimeError(f"no {shape} map with {movers} movers in {max_tries} tries")
@@ -443,14 +451,13 @@ def add_movers(key, scene: Scene, *, movers=(3, 6), radius=(0.3, 0.5), speed=(0.
     start = np.asarray(scene.start, np.float64)
     goal = np.asarray(scene.goal, np.float64)
     # A route visits each free cell at most once: h * w steps always suffice.
-    steps = h * w
-    if not bool(_route(g, np.asarray(start, np.float32), np.asarray(goal, np.float32),
-                       steps)[2]):
+    cand = _candidates(g, start, goal, h * w)
+    if cand is None:
         raise RuntimeError("scene: the goal cannot be reached from the start on the grid")
     rng = _rng(key)
-    for _ in range(max_tries):
-        mv = _place_movers(rng, key, g, start, goal, steps, movers, radius, speed, walkers,
-                           on_route, turn_time)
+    for _ in range(max_tries):  # the grid is fixed: only the draw is tried again
+        mv = _draw_movers(rng, key, cand, movers, radius, speed, walkers, on_route,
+                          turn_time)
         if mv is not None:
             return scene.replace(movers=type(scene.movers)(*(jax.numpy.asarray(a)
                                                              for a in mv)))

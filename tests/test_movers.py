@@ -414,7 +414,6 @@ def test_random_movers_places_movers_where_they_matter():
         jaxabc.scenes.random_movers(jax.random.key(0), radius=(0.0, 0.3))
 
 
-
 def _add_movers_map():
     """A 16 x 24 map with a few walls (row 0 at the top), start top-left, goal bottom-right."""
     g = np.zeros((16, 24), bool)
