@@ -134,12 +134,16 @@ class AvoidParams(NamedTuple):
 class Rollout(NamedTuple):
     """One simulated execution (a pytree; vmapped rollouts carry a leading axis).
 
-    Row ``i`` of the per-step fields is the state after step ``i`` (time ``(i + 1) dt``); the
-    vehicle decided step ``i``'s action seeing the movers where ``movers[i]`` has them.
+    Row ``i`` of the per-step fields is step ``i``: the vehicle decided its action seeing the
+    movers where ``movers[i]`` has them (time ``i dt``), and moved to ``usv[i]`` (time ``(i + 1)
+    dt``); the movers make their move at the step's end, to ``movers[i + 1]``. ``collided`` and
+    ``min_separation`` compare ``usv[i]`` with ``movers[i]``, row by row (as
+    :mod:`jaxabc.hindsight` does), so a check on the returned arrays gives the same answer.
     """
 
-    usv: jax.Array  # (T, 2) vehicle positions after each step
-    movers: jax.Array  # (T, M, 2) mover positions after each step (frozen after arrival)
+    usv: jax.Array  # (T, 2) vehicle positions after each step's move
+    movers: jax.Array  # (T, M, 2) mover positions during each step, before their move at its
+    #                    end (frozen after arrival)
     rule: jax.Array  # (T,) int32 rule in force during the step (see RULES)
     speed: jax.Array  # (T,) speed factor reached after the step (1 = nominal), rate-limited
     #                   towards the action's factor at the acceleration limit
@@ -1154,7 +1158,9 @@ def step(key, state: EnvState, action: Action, env: Env):
     """One step: the vehicle carries out ``action`` (at the acceleration and lateral-speed
     limits, its offset clipped to the corridor, never into the static margin), then the
     movers make the next step's move with ``key``. Once the vehicle has arrived nothing
-    moves any more.
+    moves any more. The vehicle moves the whole step at the speed factor it reaches at the
+    step's end (the prediction of :func:`separations` integrates the ramp instead, so while
+    the vehicle speeds up it is ``dt / 2`` times the change ahead of it; docs/algorithm.md).
 
     Returns:
       ``(observation, state, frame)``.
