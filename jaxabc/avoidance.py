@@ -134,16 +134,16 @@ class AvoidParams(NamedTuple):
 class Rollout(NamedTuple):
     """One simulated execution (a pytree; vmapped rollouts carry a leading axis).
 
-    Row ``i`` of the per-step fields is step ``i``: the vehicle decided its action seeing the
-    movers where ``movers[i]`` has them (time ``i dt``), and moved to ``usv[i]`` (time ``(i + 1)
-    dt``); the movers make their move at the step's end, to ``movers[i + 1]``. ``collided`` and
-    ``min_separation`` compare ``usv[i]`` with ``movers[i]``, row by row (as
-    :mod:`jaxabc.hindsight` does), so a check on the returned arrays gives the same answer.
+    Row ``i`` of the per-step fields is step ``i`` (time ``(i + 1) dt``): the movers have made
+    step ``i``'s move (:func:`reset` makes step 0's, each :func:`step` the next one's at its
+    end), the vehicle decided its action seeing them where ``movers[i]`` has them, and moved
+    to ``usv[i]``. ``collided`` and ``min_separation`` compare ``usv[i]`` with ``movers[i]``,
+    row by row (as :mod:`jaxabc.hindsight` does), so a check on the returned arrays gives the
+    same answer.
     """
 
-    usv: jax.Array  # (T, 2) vehicle positions after each step's move
-    movers: jax.Array  # (T, M, 2) mover positions during each step, before their move at its
-    #                    end (frozen after arrival)
+    usv: jax.Array  # (T, 2) vehicle positions after each step
+    movers: jax.Array  # (T, M, 2) mover positions in each step (frozen after arrival)
     rule: jax.Array  # (T,) int32 rule in force during the step (see RULES)
     speed: jax.Array  # (T,) speed factor reached after the step (1 = nominal), rate-limited
     #                   towards the action's factor at the acceleration limit
