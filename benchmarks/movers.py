@@ -503,10 +503,12 @@ def main():
     args.envs = [int(x) for x in args.envs.split(",")]
     args.plan_envs = [int(x) for x in args.plan_envs.split(",")]
     try:
-        args.shape = tuple(int(x) for x in args.shape.lower().split("x"))
-        assert len(args.shape) == 2
-    except (ValueError, AssertionError):
+        shape = tuple(int(x) for x in args.shape.lower().split("x"))
+    except ValueError:
+        shape = ()
+    if len(shape) != 2:
         ap.error(f"--shape: expected HxW, e.g. 32x32, got {args.shape!r}")
+    args.shape = shape
     if args.tiny:
         args.speed_rollouts, args.envs, args.scenes, args.rollouts = 16, [3], 2, 8
         args.plan_envs, args.plan_repeats = [3], 2

@@ -488,6 +488,7 @@ def test_add_movers_errors():
     with pytest.raises(RuntimeError, match="no placement"):
         jaxabc.scenes.add_movers(key, close, max_tries=3)
 
+
 # --- trapped movers -----------------------------------------------------------------------
 
 
