@@ -104,6 +104,9 @@ def sections(quick: bool, peers_python: str | None):
          "(room-64-64-8), held-out seeds, measured once", "movers.py",
          ["--only", "suite", "--seeds", "35000:35030", "--map", "room"]
          + (small or ["--scenes", "30"])),
+        ("movers_judge", "Moving obstacles: could a vehicle with the acceleration limit have "
+         "got through?", "movers.py",
+         ["--only", "judge"] + (["--tiny"] if q else [])),
         ("streaming", "Streaming 10,000 scenes through fixed-size chunks", "streaming.py",
          ["--n", "1000", "--unique", "100"] if q else []),
         ("devices", "solve_batch sharded over 1 and 2 devices", "devices.py",

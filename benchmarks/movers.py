@@ -3,6 +3,7 @@
     python benchmarks/movers.py [--speed-rollouts 1000] [--envs 1,3] [--suite held-out]
                                 [--scenes 50] [--rollouts 200] [--density 0.18]
                                 [--shape 20x20 | --map random-32-32-10] [--tiny]
+                                [--only judge --judge-scenes 1076:0.18,... --judge-rollouts 3]
 
 * **speed**: ``--speed-rollouts`` rollouts of ``jaxabc.simulate`` on the built-in mover scenes
   ``jaxabc.scenes.paper_movers(i)`` (plan: ``jaxabc.solve``), once as the single vmapped call
@@ -33,6 +34,12 @@
   whole polygon with 16 samples per segment on every colony move) and once with today's, in
   the same process, interleaved: the minimum and the median of ``--plan-repeats`` runs after
   compilation each.
+
+* **judge** (only with ``--only judge``, minutes per scene): the failed rollouts of the
+  scenes ``--judge-scenes`` (the first ``--judge-rollouts`` of each) searched by
+  ``jaxabc.hindsight.can_get_through`` without and with ``accel_limit``, at the spares 0, the
+  patient buffer and the buffer of the rules: which of them a vehicle with the acceleration
+  limit could have won.
 
 ``--tiny`` runs a minute-sized version (a check that the script works, not for quoting).
 """
@@ -455,7 +462,8 @@ def suite(args, emit):
     emit(f"The {len(worst)} worst scenes above. success = reached the goal and never closer "
          "than a mover's radius. Winnable: jaxabc.hindsight.can_get_through finds a motion "
          "along the planned path (forward up to fast_factor, backwards up to -back_factor "
-         "times the nominal speed, sideways at aside_speed inside the corridor; knowing the "
+         "times the nominal speed, both rounded down to whole corridor samples, sideways at "
+         "aside_speed inside the corridor; knowing the "
          "movers' future, no acceleration limit) that reaches the goal within the rollout's "
          "steps, at every step at least spare beyond every mover's radius; only the "
          "rollouts that did not succeed are searched (a success is winnable). Could have stayed "
@@ -467,6 +475,72 @@ def suite(args, emit):
          f"{which}, {len(seeds)} of them ({seeds[0]}..{seeds[-1]}). Plans: jaxabc.solve, "
          f"default Config. Wall time of the suite: {wall:.0f} s, of which the hindsight "
          f"search {t_judge:.0f} s (shared machine).")
+    emit("")
+
+
+JUDGE_SCENES = ("1076:0.18,549:0.28,683:0.28,20000:0.28,30006:0.28")
+
+
+def judge(args, emit):
+    """The hindsight search with and without the acceleration limit on the failed rollouts of
+    the scenes ``--judge-scenes`` (``seed:density``), the first ``--judge-rollouts`` of each."""
+    from jaxabc import hindsight
+
+    keys = jax.random.split(jax.random.key(77), args.rollouts)
+    params = avoidance.AvoidParams()
+    spares = (0.0, params.patient_buffer, params.buffer)
+    rows, per_free, per_accel = [], [], []
+    t_all = time.perf_counter()
+    for item in args.judge_scenes.split(","):
+        seed, dens = item.split(":")
+        seed, dens = int(seed), float(dens)
+        scene = jaxabc.scenes.random_movers(jax.random.key(seed), args.shape, density=dens)
+        plan = jaxabc.solve(scene, key=jax.random.key(0))
+        runs = jaxabc.simulate_batch(scene, plan.path, keys)
+        good = np.asarray(runs.reached) & ~np.asarray(runs.collided)
+        bad = np.nonzero(~good)[0][: args.judge_rollouts]
+        tracks = np.asarray(hindsight.mover_tracks(scene, keys[bad], steps=runs.usv.shape[1]))
+        cells = []
+        firsts = {}
+        for accel in (False, True):
+            left = np.arange(bad.size)  # winnable at the smaller spare (a larger one can only
+            for sp in spares:          # lose rollouts): the ones searched at this spare
+                first = np.full(bad.size, -1)
+                if left.size:
+                    t0 = time.perf_counter()
+                    first[left] = np.asarray(hindsight.can_get_through(
+                        scene, plan.path, tracks[left], spare=sp, params=params,
+                        accel_limit=accel))
+                    (per_accel if accel else per_free).append(
+                        (time.perf_counter() - t0) / left.size)
+                firsts[accel, sp] = first
+                cells.append(f"{int(np.sum(first >= 0))} / {bad.size}")
+                left = np.nonzero(first >= 0)[0]
+        f0, a0 = firsts[False, 0.0], firsts[True, 0.0]
+        both = (f0 >= 0) & (a0 >= 0)
+        rows.append([seed, f"{dens:g}", f"{int(np.sum(~good))} of {len(good)}", *cells,
+                     f"{np.median(f0[both]):.0f} / {np.median(a0[both]):.0f}"
+                     if both.any() else "-"])
+    wall = time.perf_counter() - t_all
+    emit(f"### The hindsight search with the acceleration limit: {len(rows)} scene(s), the first "
+         f"{args.judge_rollouts} failed rollouts of {args.rollouts} each\n")
+    emit(table(["seed", "density", "failed rollouts"]
+               + [f"winnable, no limit, spare {x:g}" for x in spares]
+               + [f"winnable, acceleration limit, spare {x:g}" for x in spares]
+               + ["first step at the goal, spare 0 (median: no limit / limit)"], rows))
+    emit("")
+    emit(f"Scenes: jaxabc.scenes.random_movers(jax.random.key(seed), {args.shape}, density); "
+         "plans jaxabc.solve(key=jax.random.key(0)); rollouts jaxabc.simulate_batch over "
+         f"jax.random.split(jax.random.key(77), {args.rollouts}); the failed ones (not reached, "
+         "or collided) judged by jaxabc.hindsight.can_get_through on their regenerated mover "
+         "tracks, without and with accel_limit, at each spare (a rollout not winnable at one "
+         "spare is not searched at the larger ones). "
+         + ("Seeds 1076 (0.18) and 549, 683 (0.28) are tuning seeds; 20000 and 30006 (0.28) "
+            "held-out seeds looked into after they were measured (docs/algorithm.md). "
+            if args.judge_scenes == JUDGE_SCENES else "")
+         + "Search time per rollout (median): "
+         f"{np.median(per_free):.2f} s without the limit, {np.median(per_accel):.2f} s with "
+         f"it; wall time {wall:.0f} s (shared machine).")
     emit("")
 
 
@@ -497,7 +571,11 @@ def main():
     ap.add_argument("--plan-baseline", default="8ba02d9",
                     help="git revision of jaxabc/cost.py for 'iabc before'")
     ap.add_argument("--plan-repeats", type=int, default=9)
-    ap.add_argument("--only", choices=("speed", "suite", "plan"), default=None)
+    ap.add_argument("--judge-scenes", default=JUDGE_SCENES,
+                    help="seed:density,... of the judge table (generated 20x20 scenes)")
+    ap.add_argument("--judge-rollouts", type=int, default=3,
+                    help="failed rollouts per scene searched for the judge table")
+    ap.add_argument("--only", choices=("speed", "suite", "plan", "judge"), default=None)
     ap.add_argument("--tiny", action="store_true", help="minute-sized run (not for quoting)")
     args = ap.parse_args()
     args.envs = [int(x) for x in args.envs.split(",")]
@@ -512,6 +590,7 @@ def main():
     if args.tiny:
         args.speed_rollouts, args.envs, args.scenes, args.rollouts = 16, [3], 2, 8
         args.plan_envs, args.plan_repeats = [3], 2
+        args.judge_scenes, args.judge_rollouts = "1076:0.18", 1
     args.before_rollouts = min(args.before_rollouts or args.speed_rollouts,
                                args.speed_rollouts)
     if min(args.speed_rollouts, args.scenes, args.rollouts, args.plan_repeats,
@@ -528,6 +607,8 @@ def main():
         plan(args, emit)
     if args.only in (None, "suite"):
         suite(args, emit)
+    if args.only == "judge":  # not part of a plain run: minutes per scene
+        judge(args, emit)
 
 
 if __name__ == "__main__":

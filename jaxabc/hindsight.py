@@ -9,8 +9,11 @@ corridor that keeps the static margin (the water :func:`jaxabc.simulate` lets th
 moving each step at most ``fast_factor`` times the nominal speed forward, ``-back_factor``
 times it backwards and ``aside_speed`` sideways, with no acceleration limit and knowing every
 mover's future. It is a judge of the avoidance rules, not a policy: a rollout it calls
-unwinnable could not have been won by any vehicle on that path, so the rules' success is
-measured on the winnable ones, and an unwinnable one must end "not reached, no collision".
+unwinnable could not have been won by any vehicle on that path (that goes no faster than the
+search, whose speeds are rounded down to whole samples), so the rules' success is measured on
+the winnable ones, and an unwinnable one must end "not reached, no collision". With
+``accel_limit=True`` the search also respects the vehicle's acceleration limit, on a lattice
+that holds every speed and arc length the simulated vehicle reaches (:func:`speed_lattice`).
 """
 
 from __future__ import annotations
@@ -144,8 +147,73 @@ def _reach(gx, gy, nx, ny, room_l, room_r, tracks, radius, live, spare, *, fwd, 
     return first, jnp.any(reach)
 
 
+def _clamp_shift(a, k):
+    """``a`` moved by ``k`` along axis 0 (``out[i] |= a[i - k]``), what would leave the array
+    piled up at its first or last entry (the vehicle's arc length is clipped to the path)."""
+    n = a.shape[0]
+    if k == 0:
+        return a
+    if abs(k) >= n:
+        return jnp.zeros_like(a).at[-1 if k > 0 else 0].set(jnp.any(a, 0))
+    out = _shift(a, k, 0)
+    if k > 0:
+        return out.at[-1].set(out[-1] | jnp.any(a[n - k:], 0))
+    return out.at[0].set(out[0] | jnp.any(a[:-k], 0))
+
+
+@functools.partial(jax.jit, static_argnames=("levels", "k_lo", "k_hi", "k0", "dv", "chunk",
+                                             "to_goal"))
+def _reach_accel(px, py, allowed, tracks, radius, live, spare, *, levels, k_lo, k_hi, k0, dv,
+                 chunk, to_goal=True):
+    """:func:`_reach` with the speed as a third dimension: ``px, py, allowed`` are ``(P, L)``
+    on a lattice of arc lengths one speed level's step apart, speed level ``v`` (``k_lo`` to
+    ``k_hi``) moves ``v`` lattice points a step, and a step changes it by at most ``dv``
+    levels. The vehicle starts at arc length 0 on the track at the levels ``k0``."""
+    n_v = k_hi - k_lo + 1
+    steps = tracks.shape[0]
+    n_chunks = -(-steps // chunk)
+    pad = n_chunks * chunk - steps
+    tr = jnp.concatenate([tracks, jnp.repeat(tracks[-1:], pad, 0)], 0)
+    start = jnp.zeros(px.shape + (n_v,), bool)
+    for k in k0:
+        start = start.at[0, levels, k - k_lo].set(True)
+    reach2 = jnp.maximum(radius + spare, 0.0) ** 2
+
+    def tick(carry, m):
+        reach, first, i = carry
+        src = reach
+        for d in range(1, dv + 1):
+            src = src | _shift(reach, d, 2) | _shift(reach, -d, 2)
+        # The whole step at the speed reached at its end (as jaxabc.avoidance.step).
+        moved = jnp.stack([_clamp_shift(src[..., j], k_lo + j) for j in range(n_v)], -1)
+        moved = moved | _shift(moved, 1, 1) | _shift(moved, -1, 1)
+        d2 = (px[..., None] - m[:, 0]) ** 2 + (py[..., None] - m[:, 1]) ** 2
+        free = jnp.all((d2 >= reach2) | ~live, -1)
+        reach = moved & (allowed & free)[..., None]
+        first = jnp.where((first < 0) & jnp.any(reach[-1, levels]), i, first)
+        return (reach, first, i + 1), None
+
+    def more(c):
+        (reach, first, i), j = c
+        going = (first < 0) if to_goal else True
+        return (j < n_chunks) & going & jnp.any(reach)
+
+    def body(c):
+        carry, j = c
+        part = jax.lax.dynamic_slice_in_dim(tr, j * chunk, chunk, 0)
+        carry, _ = jax.lax.scan(tick, carry, part)
+        return carry, j + 1
+
+    (reach, first, i), _ = jax.lax.while_loop(
+        more, body, ((start, jnp.asarray(-1, jnp.int32), jnp.asarray(0, jnp.int32)),
+                     jnp.asarray(0, jnp.int32)))
+    first = jnp.where(first < steps, first, -1)
+    return first, jnp.any(reach)
+
+
 def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
-                    params: _av.AvoidParams | None = None, chunk: int = 100):
+                    params: _av.AvoidParams | None = None, chunk: int = 100,
+                    accel_limit: bool = False):
     """Whether some vehicle motion along ``path`` reaches the goal among the given movers.
 
     A search in time (one step of ``dt`` at a time) over arc lengths along the path (the
@@ -156,9 +224,23 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
     either side, and must end the step at least ``spare`` beyond every live mover's radius
     from that mover's position during the step (``tracks[:, i]``), the criterion of
     ``Rollout.collided`` with ``spare = 0``. The vehicle knows the future and has no
-    acceleration limit, so this is optimistic for it: where it says no, no vehicle on this path
-    could have made it. Only scenes without a current are supported (the speed over ground is
-    then ``usv_speed``).
+    acceleration limit, so this is optimistic for it, except that rounding its fastest
+    motions down to whole samples (about 0.04 cells apart on a 20 x 20 map) makes it
+    slower than the vehicle can be (0.124 cells a step against 0.15 forward on a path of 33
+    cells there): where it says no, a vehicle on this path that can go no faster could not
+    have made it. Only scenes without a current are supported (the speed over ground is then
+    ``usv_speed``).
+
+    With ``accel_limit`` the search also keeps the vehicle's speed factor, which changes by at
+    most ``accel * dt / usv_speed`` a step (as in :func:`jaxabc.avoidance.step`, the vehicle
+    moving the whole step at the speed reached at its end), starting at 1 as the rollouts do,
+    on the lattice of :func:`speed_lattice`: with the default numbers every speed and arc
+    length the simulated vehicle reaches is on it, so the search tries every along-path motion
+    the vehicle can make (not only those of the rules), and none faster. Lateral offsets are
+    the multiples of ``aside_speed * dt`` as above (where the corridor's edge is not one, the
+    vehicle may get a little closer to it than the search). It costs about 20 times the
+    search without it (about 7 s a rollout of 300-660 steps on a 33-cell path, on 2 cores); paths
+    whose lattice would exceed ``MAX_LATTICE`` states are refused.
 
     Args:
       scene: an unbatched :class:`jaxabc.Scene` without a current.
@@ -168,6 +250,7 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
       spare: separation beyond the radius that counts as clear.
       params: the :class:`jaxabc.avoidance.AvoidParams` of the rollouts (speeds, offsets).
       chunk: steps searched between checks for arrival.
+      accel_limit: also respect the acceleration limit (see above).
 
     Returns:
       ``(N,)`` int32: the first step at which the goal can be reached, or -1 if it cannot
@@ -186,7 +269,64 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
       >>> jaxabc.hindsight.could_stay_clear(sc, path, tr).tolist()  # waiting before it is safe
       [True]
     """
-    return _judge(scene, path, tracks, dt, spare, params, chunk, to_goal=True)
+    return _judge(scene, path, tracks, dt, spare, params, chunk, to_goal=True,
+                  accel_limit=accel_limit)
+
+
+def speed_lattice(params: _av.AvoidParams, dt: float, usv_speed: float = 1.0):
+    """The speeds and arc lengths of the search with the acceleration limit
+    (``can_get_through(..., accel_limit=True)``).
+
+    Speed factors are multiples of ``u = accel * dt / usv_speed / 2``, half the most a step
+    changes them by (so a step changes the level by at most 2), from ``floor(back_factor / u)``
+    to ``ceil(fast_factor / u)`` levels; a step at level ``v`` moves ``v`` points of the
+    arc-length lattice, ``u * usv_speed * dt`` apart. With the default numbers (``accel`` 2,
+    ``dt`` 0.1, speed 1) that is speed factors -1.0, -0.9, ..., 1.5 and arc lengths 0.01
+    apart: every speed factor the simulated vehicle takes (it starts at 1 and heads for -1,
+    0, 0.4, 1 or 1.5, 0.2 a step) is a level, so every arc length it reaches is on the
+    lattice.
+
+    Returns:
+      ``(u, spacing, k_lo, k_hi, k0)``: the level's speed factor, the lattice spacing, the
+      lowest and highest level and the levels the vehicle may start at (speed factor 1).
+    """
+    u = params.accel * dt / max(float(usv_speed), 1e-6) / 2.0
+    if not (np.isfinite(u) and u > 0):
+        raise ValueError(f"params: accel must be > 0 for the acceleration limit, got "
+                         f"{params.accel!r}")
+    k_lo = int(np.floor(params.back_factor / u + 1e-6))
+    k_hi = int(np.ceil(params.fast_factor / u - 1e-6))
+    k0 = tuple(sorted({int(np.floor(1.0 / u + 1e-6)), int(np.ceil(1.0 / u - 1e-6))}))
+    return u, u * float(usv_speed) * dt, k_lo, k_hi, k0
+
+
+MAX_LATTICE = 4_000_000  # states (arc lengths x offsets x speeds) of the accel_limit search
+
+
+def _search_accel(scene, p, params, dt, spare, chunk, *, to_goal):
+    """The :func:`_reach_accel` search along ``p`` (the lattice of :func:`speed_lattice`),
+    with the mover tracks left open."""
+    c = _av.corridor(scene, p, params)
+    v0 = float(scene.usv_speed)
+    _, spacing, k_lo, k_hi, k0 = speed_lattice(params, dt, v0)
+    total = float(c.total)
+    n_p = int(np.ceil(total / spacing - 1e-6)) + 1
+    step_off = params.aside_speed * dt
+    levels = int(np.floor(params.aside_offset / step_off + 1e-6))
+    n_states = n_p * (2 * levels + 1) * (k_hi - k_lo + 1)
+    if n_states > MAX_LATTICE:
+        raise ValueError(f"path: {n_states} states of the acceleration-limited search (a path "
+                         f"of length {total:.1f} at {spacing:g} apart) exceed MAX_LATTICE "
+                         f"({MAX_LATTICE})")
+    sig = jnp.minimum(spacing * jnp.arange(n_p), c.total)
+    off = step_off * jnp.arange(-levels, levels + 1)
+    px, py = c.track(sig[:, None], off[None, :])
+    left, right = c.room(sig)
+    allowed = (off[None] <= left[:, None] + 1e-6) & (-off[None] <= right[:, None] + 1e-6)
+    return functools.partial(_reach_accel, px, py, allowed, radius=scene.movers.radius,
+                             live=scene.movers.mask, spare=float(spare), levels=levels,
+                             k_lo=k_lo, k_hi=k_hi, k0=k0, dv=2, chunk=int(chunk),
+                             to_goal=to_goal)
 
 
 def _search(scene, p, params, dt, spare, chunk, *, to_goal):
@@ -218,7 +358,8 @@ def _check_judge_args(scene, path, tracks, dt, params):
 
 
 def could_stay_clear(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
-                     params: _av.AvoidParams | None = None, chunk: int = 100):
+                     params: _av.AvoidParams | None = None, chunk: int = 100,
+                     accel_limit: bool = False):
     """Whether some vehicle motion along ``path`` keeps clear of every mover for all the steps
     of ``tracks``, arriving or not: the search of :func:`can_get_through` (same motions, same
     criterion) without the goal. A rollout that collided where this says no could not have
@@ -234,15 +375,19 @@ def could_stay_clear(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0
     Examples:
       See :func:`can_get_through`.
     """
-    return _judge(scene, path, tracks, dt, spare, params, chunk, to_goal=False)
+    return _judge(scene, path, tracks, dt, spare, params, chunk, to_goal=False,
+                  accel_limit=accel_limit)
 
 
-def _judge(scene, path, tracks, dt, spare, params, chunk, *, to_goal):
+def _judge(scene, path, tracks, dt, spare, params, chunk, *, to_goal, accel_limit=False):
     """:func:`can_get_through` (``to_goal``: the first step at the goal) or
     :func:`could_stay_clear` (whether some position is clear at the end) per track set."""
     params = _av.AvoidParams() if params is None else params
+    if not isinstance(accel_limit, (bool, np.bool_)):
+        raise ValueError(f"accel_limit: expected True or False, got {accel_limit!r}")
     p, tracks = _check_judge_args(scene, path, tracks, dt, params)
+    search = _search_accel if accel_limit else _search
+    f = search(scene, p, params, dt, spare, chunk, to_goal=to_goal)
     if tracks.shape[0] == 0:
         return jnp.zeros((0,), jnp.int32 if to_goal else bool)
-    f = _search(scene, p, params, dt, spare, chunk, to_goal=to_goal)
     return jax.vmap(lambda t: f(tracks=t)[0 if to_goal else 1])(tracks)

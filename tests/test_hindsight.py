@@ -66,6 +66,12 @@ def test_mover_tracks_replay_the_random_walk_of_the_rollouts():
         assert n > 20
         np.testing.assert_allclose(tracks[b, :n], mov[b, :n], atol=1e-5)
         assert np.ptp(tracks[b, :n, 0], axis=0).sum() > 0.5  # it did move
+    # Every motion of the simulated vehicle is one the search with the acceleration limit
+    # tries (its speeds and arc lengths are on the search's lattice), so it arrives no later
+    # than each rollout did.
+    assert np.isfinite(arrival).all() and not np.asarray(runs.collided).any()
+    first = np.asarray(hindsight.can_get_through(scene, PATH, tracks, accel_limit=True))
+    assert np.all((first >= 40) & (first + 1 <= np.round(arrival / 0.1)))
 
 
 def test_hindsight_finds_a_way_once_the_walker_is_elsewhere(blocked):
@@ -79,6 +85,47 @@ def test_hindsight_finds_a_way_once_the_walker_is_elsewhere(blocked):
     # Asked for 5 cells to spare, the walker next to the start blocks every way.
     assert np.asarray(hindsight.can_get_through(scene, PATH, tracks, spare=5.0)).tolist() \
         == [-1] * 3
+
+
+def test_accel_limit_arrives_when_the_acceleration_limit_allows(blocked):
+    # The walker parked out of the way: starting at speed factor 1, the vehicle speeds up by
+    # 0.2 a step (accel 2, dt 0.1) to 1.2, 1.4 and 1.5, reaching 0.12, 0.26 and 0.41 cells,
+    # then goes 0.15 a step: 6 cells after 3 + ceil(5.59 / 0.15) = 41 steps (index 40). Without
+    # the limit the search arrives sooner than that never, and later here (its speed is rounded
+    # down to whole corridor samples).
+    scene, r = blocked
+    tracks = np.array(hindsight.mover_tracks(scene, KEYS, steps=_steps(r)))
+    tracks[:, :, 0] = [1.0, 2.6]
+    first = np.asarray(hindsight.can_get_through(scene, PATH, tracks, accel_limit=True))
+    assert first.tolist() == [40] * 3
+    free = np.asarray(hindsight.can_get_through(scene, PATH, tracks))
+    assert np.all(free >= 40)
+    assert hindsight.speed_lattice(hindsight._av.AvoidParams(), 0.1)[2:] == (-10, 15, (10,))
+    with pytest.raises(ValueError, match="accel_limit"):
+        hindsight.can_get_through(scene, PATH, tracks, accel_limit="yes")
+
+
+@pytest.mark.parametrize("x, hit", [(1.05, True), (1.09, True), (1.11, False), (1.15, False)])
+def test_accel_limit_knows_the_stopping_distance(x, hit):
+    # A one-cell channel without room to step aside (margin 0.45) and a mover of radius 0.4
+    # parked in it just ahead of the start. Braking from speed factor 1 at 0.2 a step, the
+    # vehicle moves 0.08 + 0.06 + 0.04 + 0.02 = 0.2 cells before it stops, at x = 0.7: it
+    # collides where the mover is closer than 0.4 beyond that. The simulated vehicle does (it
+    # brakes at once), the search with the acceleration limit says so; the one without it has
+    # the vehicle stop on the spot.
+    g = np.ones((3, 9), bool)
+    g[1] = False
+    mv = jaxabc.Movers.constant_velocity([[x, 1.5]], [[0.0, 0.0]], radius=0.4)
+    scene = jaxabc.Scene.from_grid(g, (0.5, 1.5), (8.5, 1.5), movers=mv, margin=0.45)
+    path = np.array([[0.5, 1.5], [8.5, 1.5]], np.float32)
+    run = jaxabc.simulate(scene, path, key=KEYS[0], steps=60)
+    usv = np.asarray(run.usv, np.float64)
+    assert abs(usv[:, 0].max() - 0.7) < 1e-5 and np.ptp(usv[:, 1]) < 1e-6
+    assert bool(run.collided) == hit == (x - 0.7 < 0.4)
+    tracks = hindsight.mover_tracks(scene, KEYS[:1], steps=60)
+    clear = hindsight.could_stay_clear(scene, path, tracks, accel_limit=True)
+    assert np.asarray(clear).tolist() == [not hit]
+    assert np.asarray(hindsight.could_stay_clear(scene, path, tracks)).tolist() == [True]
 
 
 def test_hindsight_rejects_bad_input(blocked):
