@@ -90,9 +90,9 @@ def test_hindsight_finds_a_way_once_the_walker_is_elsewhere(blocked):
 def test_accel_limit_arrives_when_the_acceleration_limit_allows(blocked):
     # The walker parked out of the way: starting at speed factor 1, the vehicle speeds up by
     # 0.2 a step (accel 2, dt 0.1) to 1.2, 1.4 and 1.5, reaching 0.12, 0.26 and 0.41 cells,
-    # then goes 0.15 a step: 6 cells after 3 + ceil(5.59 / 0.15) = 41 steps (index 40). Without
-    # the limit the search arrives sooner than that never, and later here (its speed is rounded
-    # down to whole corridor samples).
+    # then goes 0.15 a step: 6 cells after 3 + ceil(5.59 / 0.15) = 41 steps (index 40). The
+    # search without the limit arrives later here: its speeds are rounded down to whole
+    # corridor samples (0.1255 cells a step on this path).
     scene, r = blocked
     tracks = np.array(hindsight.mover_tracks(scene, KEYS, steps=_steps(r)))
     tracks[:, :, 0] = [1.0, 2.6]
@@ -100,9 +100,20 @@ def test_accel_limit_arrives_when_the_acceleration_limit_allows(blocked):
     assert first.tolist() == [40] * 3
     free = np.asarray(hindsight.can_get_through(scene, PATH, tracks))
     assert np.all(free >= 40)
-    assert hindsight.speed_lattice(hindsight._av.AvoidParams(), 0.1)[2:] == (-10, 15, (10,))
+    assert hindsight.speed_lattice(jaxabc.AvoidParams(), 0.1)[2:] == (-10, 15, (10,))
     with pytest.raises(ValueError, match="accel_limit"):
         hindsight.can_get_through(scene, PATH, tracks, accel_limit="yes")
+
+
+def test_accel_limit_refuses_a_lattice_too_large(blocked, monkeypatch):
+    # 601 arc lengths x 23 offsets x 26 speeds on this 6-cell path.
+    scene, r = blocked
+    tracks = hindsight.mover_tracks(scene, KEYS[:1], steps=5)
+    monkeypatch.setattr(hindsight, "MAX_LATTICE", 601 * 23 * 26 - 1)
+    with pytest.raises(ValueError, match="MAX_LATTICE"):
+        hindsight.could_stay_clear(scene, PATH, tracks, accel_limit=True)
+    with pytest.raises(ValueError, match="accel must be > 0"):
+        hindsight.speed_lattice(jaxabc.AvoidParams(accel=0.0), 0.1)
 
 
 @pytest.mark.parametrize("x, hit", [(1.05, True), (1.09, True), (1.11, False), (1.15, False)])
