@@ -481,6 +481,19 @@ def suite(args, emit):
 JUDGE_SCENES = ("1076:0.18,549:0.28,683:0.28,20000:0.28,30006:0.28")
 
 
+def _med_s(x):
+    return f"{np.median(x):.2f} s" if x else "-"
+
+
+def _judge_scenes(text):
+    """``[(seed, density), ...]`` of ``--judge-scenes``, or None if it is malformed."""
+    try:
+        out = [(int(a), float(b)) for a, b in (item.split(":") for item in text.split(","))]
+    except ValueError:
+        return None
+    return out if all(0 <= d < 1 for _, d in out) else None
+
+
 def judge(args, emit):
     """The hindsight search with and without the acceleration limit on the failed rollouts of
     the scenes ``--judge-scenes`` (``seed:density``), the first ``--judge-rollouts`` of each."""
@@ -491,9 +504,7 @@ def judge(args, emit):
     spares = (0.0, params.patient_buffer, params.buffer)
     rows, per_free, per_accel = [], [], []
     t_all = time.perf_counter()
-    for item in args.judge_scenes.split(","):
-        seed, dens = item.split(":")
-        seed, dens = int(seed), float(dens)
+    for seed, dens in _judge_scenes(args.judge_scenes):
         scene = jaxabc.scenes.random_movers(jax.random.key(seed), args.shape, density=dens)
         plan = jaxabc.solve(scene, key=jax.random.key(0))
         runs = jaxabc.simulate_batch(scene, plan.path, keys)
@@ -539,8 +550,8 @@ def judge(args, emit):
             "held-out seeds looked into after they were measured (docs/algorithm.md). "
             if args.judge_scenes == JUDGE_SCENES else "")
          + "Search time per rollout (median): "
-         f"{np.median(per_free):.2f} s without the limit, {np.median(per_accel):.2f} s with "
-         f"it; wall time {wall:.0f} s (shared machine).")
+         f"{_med_s(per_free)} without the limit, {_med_s(per_accel)} with it; wall time "
+         f"{wall:.0f} s (shared machine).")
     emit("")
 
 
@@ -591,6 +602,13 @@ def main():
         args.speed_rollouts, args.envs, args.scenes, args.rollouts = 16, [3], 2, 8
         args.plan_envs, args.plan_repeats = [3], 2
         args.judge_scenes, args.judge_rollouts = "1076:0.18", 1
+    if _judge_scenes(args.judge_scenes) is None:
+        ap.error(f"--judge-scenes: expected seed:density,... (density in [0, 1)), got "
+                 f"{args.judge_scenes!r}")
+    if args.only == "judge" and args.map is not None:
+        ap.error("--map: the judge table uses generated scenes (--judge-scenes), not a map")
+    if args.judge_rollouts < 1:
+        ap.error("--judge-rollouts must be >= 1")
     args.before_rollouts = min(args.before_rollouts or args.speed_rollouts,
                                args.speed_rollouts)
     if min(args.speed_rollouts, args.scenes, args.rollouts, args.plan_repeats,
