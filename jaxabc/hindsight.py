@@ -97,36 +97,22 @@ def _shift(a, k, axis):
     return jnp.pad(jax.lax.slice_in_dim(a, -k, n, axis=axis), pad)
 
 
-@functools.partial(jax.jit, static_argnames=("fwd", "back", "levels", "step_off", "chunk",
-                                             "to_goal"))
-def _reach(gx, gy, nx, ny, room_l, room_r, tracks, radius, live, spare, *, fwd, back, levels,
-           step_off, chunk, to_goal=True):
-    """``(first step at the goal or -1, whether some position is still clear at the end)``;
-    with ``to_goal=False`` the search does not stop at the goal (only the second counts)."""
-    n_s = gx.shape[0]
-    off = step_off * jnp.arange(-levels, levels + 1)  # (L,)
-    allowed = ((off[None] <= room_l[:, None] + 1e-6) & (-off[None] <= room_r[:, None] + 1e-6))
-    px = gx[:, None] + off[None] * nx[:, None]  # (n_s, L)
-    py = gy[:, None] + off[None] * ny[:, None]
+def _in_chunks(advance, at_goal, start, tracks, *, chunk, to_goal):
+    """Runs ``reach = advance(reach, tracks[i])`` step by step from ``start``, ``chunk`` steps
+    at a time, until the set is empty, the steps run out or (``to_goal``) ``at_goal(reach)``.
+
+    Returns:
+      ``(first step at the goal or -1, whether the set is still non-empty at the end)``.
+    """
     steps = tracks.shape[0]
     n_chunks = -(-steps // chunk)
     pad = n_chunks * chunk - steps
     tr = jnp.concatenate([tracks, jnp.repeat(tracks[-1:], pad, 0)], 0)
-    start = jnp.zeros((n_s, 2 * levels + 1), bool).at[0, levels].set(True)
-    reach2 = jnp.maximum(radius + spare, 0.0) ** 2  # clear: distance >= radius + spare
 
     def tick(carry, m):
         reach, first, i = carry
-        grow = reach
-        for k in range(1, fwd + 1):
-            grow = grow | _shift(reach, k, 0)
-        for k in range(1, back + 1):
-            grow = grow | _shift(reach, -k, 0)
-        grow = grow | _shift(grow, 1, 1) | _shift(grow, -1, 1)
-        d2 = (px[..., None] - m[:, 0]) ** 2 + (py[..., None] - m[:, 1]) ** 2
-        free = jnp.all((d2 >= reach2) | ~live, -1)
-        reach = grow & allowed & free
-        first = jnp.where((first < 0) & reach[-1, levels], i, first)
+        reach = advance(reach, m)
+        first = jnp.where((first < 0) & at_goal(reach), i, first)
         return (reach, first, i + 1), None
 
     def more(c):
@@ -145,6 +131,35 @@ def _reach(gx, gy, nx, ny, room_l, room_r, tracks, radius, live, spare, *, fwd, 
                      jnp.asarray(0, jnp.int32)))
     first = jnp.where(first < steps, first, -1)
     return first, jnp.any(reach)
+
+
+@functools.partial(jax.jit, static_argnames=("fwd", "back", "levels", "step_off", "chunk",
+                                             "to_goal"))
+def _reach(gx, gy, nx, ny, room_l, room_r, tracks, radius, live, spare, *, fwd, back, levels,
+           step_off, chunk, to_goal=True):
+    """``(first step at the goal or -1, whether some position is still clear at the end)``;
+    with ``to_goal=False`` the search does not stop at the goal (only the second counts)."""
+    n_s = gx.shape[0]
+    off = step_off * jnp.arange(-levels, levels + 1)  # (L,)
+    allowed = ((off[None] <= room_l[:, None] + 1e-6) & (-off[None] <= room_r[:, None] + 1e-6))
+    px = gx[:, None] + off[None] * nx[:, None]  # (n_s, L)
+    py = gy[:, None] + off[None] * ny[:, None]
+    start = jnp.zeros((n_s, 2 * levels + 1), bool).at[0, levels].set(True)
+    reach2 = jnp.maximum(radius + spare, 0.0) ** 2  # clear: distance >= radius + spare
+
+    def advance(reach, m):
+        grow = reach
+        for k in range(1, fwd + 1):
+            grow = grow | _shift(reach, k, 0)
+        for k in range(1, back + 1):
+            grow = grow | _shift(reach, -k, 0)
+        grow = grow | _shift(grow, 1, 1) | _shift(grow, -1, 1)
+        d2 = (px[..., None] - m[:, 0]) ** 2 + (py[..., None] - m[:, 1]) ** 2
+        free = jnp.all((d2 >= reach2) | ~live, -1)
+        return grow & allowed & free
+
+    return _in_chunks(advance, lambda r: r[-1, levels], start, tracks, chunk=chunk,
+                      to_goal=to_goal)
 
 
 def _clamp_shift(a, k):
@@ -170,17 +185,12 @@ def _reach_accel(px, py, allowed, tracks, radius, live, spare, *, levels, k_lo, 
     ``k_hi``) moves ``v`` lattice points a step, and a step changes it by at most ``dv``
     levels. The vehicle starts at arc length 0 on the track at the levels ``k0``."""
     n_v = k_hi - k_lo + 1
-    steps = tracks.shape[0]
-    n_chunks = -(-steps // chunk)
-    pad = n_chunks * chunk - steps
-    tr = jnp.concatenate([tracks, jnp.repeat(tracks[-1:], pad, 0)], 0)
     start = jnp.zeros(px.shape + (n_v,), bool)
     for k in k0:
         start = start.at[0, levels, k - k_lo].set(True)
     reach2 = jnp.maximum(radius + spare, 0.0) ** 2
 
-    def tick(carry, m):
-        reach, first, i = carry
+    def advance(reach, m):
         src = reach
         for d in range(1, dv + 1):
             src = src | _shift(reach, d, 2) | _shift(reach, -d, 2)
@@ -189,26 +199,10 @@ def _reach_accel(px, py, allowed, tracks, radius, live, spare, *, levels, k_lo, 
         moved = moved | _shift(moved, 1, 1) | _shift(moved, -1, 1)
         d2 = (px[..., None] - m[:, 0]) ** 2 + (py[..., None] - m[:, 1]) ** 2
         free = jnp.all((d2 >= reach2) | ~live, -1)
-        reach = moved & (allowed & free)[..., None]
-        first = jnp.where((first < 0) & jnp.any(reach[-1, levels]), i, first)
-        return (reach, first, i + 1), None
+        return moved & (allowed & free)[..., None]
 
-    def more(c):
-        (reach, first, i), j = c
-        going = (first < 0) if to_goal else True
-        return (j < n_chunks) & going & jnp.any(reach)
-
-    def body(c):
-        carry, j = c
-        part = jax.lax.dynamic_slice_in_dim(tr, j * chunk, chunk, 0)
-        carry, _ = jax.lax.scan(tick, carry, part)
-        return carry, j + 1
-
-    (reach, first, i), _ = jax.lax.while_loop(
-        more, body, ((start, jnp.asarray(-1, jnp.int32), jnp.asarray(0, jnp.int32)),
-                     jnp.asarray(0, jnp.int32)))
-    first = jnp.where(first < steps, first, -1)
-    return first, jnp.any(reach)
+    return _in_chunks(advance, lambda r: jnp.any(r[-1, levels]), start, tracks, chunk=chunk,
+                      to_goal=to_goal)
 
 
 def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
