@@ -232,9 +232,10 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
     length the simulated vehicle reaches is on it, so the search tries every along-path motion
     the vehicle can make (not only those of the rules), and none faster. Lateral offsets are
     the multiples of ``aside_speed * dt`` as above (where the corridor's edge is not one, the
-    vehicle may get a little closer to it than the search). It costs about 20 times the
-    search without it (about 7 s a rollout of 300-660 steps on a 33-cell path, on 2 cores); paths
-    whose lattice would exceed ``MAX_LATTICE`` states are refused.
+    vehicle may get a little closer to it than the search). It costs 15-20 times the search
+    without it (a median 4.8 s against 0.3 s a rollout on 20 x 20 maps, 2 cores:
+    ``benchmarks/movers.py --only judge``); paths whose lattice would exceed ``MAX_LATTICE``
+    states are refused.
 
     Args:
       scene: an unbatched :class:`jaxabc.Scene` without a current.
