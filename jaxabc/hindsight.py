@@ -97,6 +97,26 @@ def _shift(a, k, axis):
     return jnp.pad(jax.lax.slice_in_dim(a, -k, n, axis=axis), pad)
 
 
+def _lateral(params, dt):
+    """``(step, levels)``: the searches' lateral offsets are ``step * (-levels..levels)``, the
+    multiples of ``aside_speed * dt`` up to ``aside_offset``."""
+    step_off = params.aside_speed * dt
+    return step_off, int(np.floor(params.aside_offset / step_off + 1e-6))
+
+
+def _allowed(off, left, right):
+    """``(P, L)`` bool: the offsets ``off (L,)`` inside the corridor of room ``left, right
+    (P,)``."""
+    return (off[None] <= left[:, None] + 1e-6) & (-off[None] <= right[:, None] + 1e-6)
+
+
+def _clear(px, py, m, reach2, live):
+    """``(P, L)`` bool: the positions ``px, py`` at least ``sqrt(reach2)`` from every live
+    mover at ``m (M, 2)`` (the criterion of ``Rollout.collided`` plus the spare)."""
+    d2 = (px[..., None] - m[:, 0]) ** 2 + (py[..., None] - m[:, 1]) ** 2
+    return jnp.all((d2 >= reach2) | ~live, -1)
+
+
 def _in_chunks(advance, at_goal, start, tracks, *, chunk, to_goal):
     """Runs ``reach = advance(reach, tracks[i])`` step by step from ``start``, ``chunk`` steps
     at a time, until the set is empty, the steps run out or (``to_goal``) ``at_goal(reach)``.
@@ -141,7 +161,7 @@ def _reach(gx, gy, nx, ny, room_l, room_r, tracks, radius, live, spare, *, fwd, 
     with ``to_goal=False`` the search does not stop at the goal (only the second counts)."""
     n_s = gx.shape[0]
     off = step_off * jnp.arange(-levels, levels + 1)  # (L,)
-    allowed = ((off[None] <= room_l[:, None] + 1e-6) & (-off[None] <= room_r[:, None] + 1e-6))
+    allowed = _allowed(off, room_l, room_r)
     px = gx[:, None] + off[None] * nx[:, None]  # (n_s, L)
     py = gy[:, None] + off[None] * ny[:, None]
     start = jnp.zeros((n_s, 2 * levels + 1), bool).at[0, levels].set(True)
@@ -154,9 +174,7 @@ def _reach(gx, gy, nx, ny, room_l, room_r, tracks, radius, live, spare, *, fwd, 
         for k in range(1, back + 1):
             grow = grow | _shift(reach, -k, 0)
         grow = grow | _shift(grow, 1, 1) | _shift(grow, -1, 1)
-        d2 = (px[..., None] - m[:, 0]) ** 2 + (py[..., None] - m[:, 1]) ** 2
-        free = jnp.all((d2 >= reach2) | ~live, -1)
-        return grow & allowed & free
+        return grow & allowed & _clear(px, py, m, reach2, live)
 
     return _in_chunks(advance, lambda r: r[-1, levels], start, tracks, chunk=chunk,
                       to_goal=to_goal)
@@ -197,9 +215,7 @@ def _reach_accel(px, py, allowed, tracks, radius, live, spare, *, levels, k_lo, 
         # The whole step at the speed reached at its end (as jaxabc.avoidance.step).
         moved = jnp.stack([_clamp_shift(src[..., j], k_lo + j) for j in range(n_v)], -1)
         moved = moved | _shift(moved, 1, 1) | _shift(moved, -1, 1)
-        d2 = (px[..., None] - m[:, 0]) ** 2 + (py[..., None] - m[:, 1]) ** 2
-        free = jnp.all((d2 >= reach2) | ~live, -1)
-        return moved & (allowed & free)[..., None]
+        return moved & (allowed & _clear(px, py, m, reach2, live))[..., None]
 
     return _in_chunks(advance, lambda r: jnp.any(r[-1, levels]), start, tracks, chunk=chunk,
                       to_goal=to_goal)
@@ -268,6 +284,9 @@ def can_get_through(scene, path, tracks, *, dt: float = 0.1, spare: float = 0.0,
                   accel_limit=accel_limit)
 
 
+LEVELS_PER_STEP = 2  # speed_lattice's levels per most a step changes the speed factor by
+
+
 def speed_lattice(params: _av.AvoidParams, dt: float, usv_speed: float = 1.0):
     """The speeds and arc lengths of the search with the acceleration limit
     (``can_get_through(..., accel_limit=True)``).
@@ -285,7 +304,7 @@ def speed_lattice(params: _av.AvoidParams, dt: float, usv_speed: float = 1.0):
       ``(u, spacing, k_lo, k_hi, k0)``: the level's speed factor, the lattice spacing, the
       lowest and highest level and the levels the vehicle may start at (speed factor 1).
     """
-    u = params.accel * dt / max(float(usv_speed), 1e-6) / 2.0
+    u = params.accel * dt / max(float(usv_speed), 1e-6) / LEVELS_PER_STEP
     if not (np.isfinite(u) and u > 0):
         raise ValueError(f"params: accel must be > 0 for the acceleration limit, got "
                          f"{params.accel!r}")
@@ -306,8 +325,7 @@ def _search_accel(scene, p, params, dt, spare, chunk, *, to_goal):
     _, spacing, k_lo, k_hi, k0 = speed_lattice(params, dt, v0)
     total = float(c.total)
     n_p = int(np.ceil(total / spacing - 1e-6)) + 1
-    step_off = params.aside_speed * dt
-    levels = int(np.floor(params.aside_offset / step_off + 1e-6))
+    step_off, levels = _lateral(params, dt)
     n_states = n_p * (2 * levels + 1) * (k_hi - k_lo + 1)
     if n_states > MAX_LATTICE:
         raise ValueError(f"path: {n_states} states of the acceleration-limited search (a path "
@@ -316,12 +334,10 @@ def _search_accel(scene, p, params, dt, spare, chunk, *, to_goal):
     sig = jnp.minimum(spacing * jnp.arange(n_p), c.total)
     off = step_off * jnp.arange(-levels, levels + 1)
     px, py = c.track(sig[:, None], off[None, :])
-    left, right = c.room(sig)
-    allowed = (off[None] <= left[:, None] + 1e-6) & (-off[None] <= right[:, None] + 1e-6)
-    return functools.partial(_reach_accel, px, py, allowed, radius=scene.movers.radius,
-                             live=scene.movers.mask, spare=float(spare), levels=levels,
-                             k_lo=k_lo, k_hi=k_hi, k0=k0, dv=2, chunk=int(chunk),
-                             to_goal=to_goal)
+    return functools.partial(_reach_accel, px, py, _allowed(off, *c.room(sig)),
+                             radius=scene.movers.radius, live=scene.movers.mask,
+                             spare=float(spare), levels=levels, k_lo=k_lo, k_hi=k_hi, k0=k0,
+                             dv=LEVELS_PER_STEP, chunk=int(chunk), to_goal=to_goal)
 
 
 def _search(scene, p, params, dt, spare, chunk, *, to_goal):
@@ -333,8 +349,7 @@ def _search(scene, p, params, dt, spare, chunk, *, to_goal):
     v0 = float(scene.usv_speed)
     fwd = int(np.floor(params.fast_factor * v0 * dt / ds + 1e-6))
     back = int(np.floor(-params.back_factor * v0 * dt / ds + 1e-6))
-    step_off = params.aside_speed * dt
-    levels = int(np.floor(params.aside_offset / step_off + 1e-6))
+    step_off, levels = _lateral(params, dt)
     return functools.partial(_reach, c.gx, c.gy, c.nx, c.ny, c.room_l, c.room_r,
                              radius=scene.movers.radius, live=scene.movers.mask,
                              spare=float(spare), fwd=fwd, back=back, levels=levels,
