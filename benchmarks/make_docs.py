@@ -107,6 +107,9 @@ def sections(quick: bool, peers_python: str | None):
         ("movers_judge", "Moving obstacles: could a vehicle with the acceleration limit have "
          "got through?", "movers.py",
          ["--only", "judge"] + (["--tiny"] if q else [])),
+        ("movers_timed", "Moving obstacles: the timed pass of trapped movers, held-out "
+         "seeds, measured once", "movers.py",
+         ["--only", "timed", "--density", "0.28"] + (["--tiny"] if q else [])),
         ("streaming", "Streaming 10,000 scenes through fixed-size chunks", "streaming.py",
          ["--n", "1000", "--unique", "100"] if q else []),
         ("devices", "solve_batch sharded over 1 and 2 devices", "devices.py",

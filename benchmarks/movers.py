@@ -4,6 +4,7 @@
                                 [--scenes 50] [--rollouts 200] [--density 0.18]
                                 [--shape 20x20 | --map random-32-32-10] [--tiny]
                                 [--only judge --judge-scenes 1076:0.18,... --judge-rollouts 3]
+                                [--only timed --timed-seeds 37000:37300 --density 0.28]
 
 * **speed**: ``--speed-rollouts`` rollouts of ``jaxabc.simulate`` on the built-in mover scenes
   ``jaxabc.scenes.paper_movers(i)`` (plan: ``jaxabc.solve``), once as the single vmapped call
@@ -40,6 +41,11 @@
   ``jaxabc.hindsight.can_get_through`` without and with ``accel_limit``, at the spares 0, the
   patient buffer and the buffer of the rules: which of them a vehicle with the acceleration
   limit could have won.
+
+* **timed** (only with ``--only timed``): the scenes of ``--timed-seeds`` (``lo:hi``, with
+  ``--density`` and ``--shape``) on which ``jaxabc.hindsight.pass_table`` finds a trapped mover
+  near the plan, each executed ``--rollouts`` times with the default rules and with
+  ``AvoidParams(timed_pass=True)``: success, collisions and time-outs side by side.
 
 ``--tiny`` runs a minute-sized version (a check that the script works, not for quoting).
 """
@@ -555,6 +561,97 @@ def judge(args, emit):
     emit("")
 
 
+TIMED_SEEDS = "37000:37300"  # held out: never tuned on, first measured by this table
+
+
+def timed(args, emit):
+    """The rules with and without the timed pass of trapped movers
+    (``AvoidParams(timed_pass=True)``, jaxabc.hindsight.pass_table) on the scenes of
+    ``--timed-seeds`` where it has a window (a trapped mover near the plan); it changes
+    nothing elsewhere."""
+    from jaxabc import hindsight
+
+    lo, hi = (int(x) for x in args.timed_seeds.split(":"))
+    keys = jax.random.split(jax.random.key(77), args.rollouts)
+    on = avoidance.AvoidParams(timed_pass=True)
+    rows, agree, t_tab, t_run = [], [], [], {False: 0.0, True: 0.0}
+    res = {False: [], True: []}
+    t_all = time.perf_counter()
+    n_seen = 0
+    for seed in range(lo, hi):
+        scene = jaxabc.scenes.random_movers(jax.random.key(seed), args.shape,
+                                            density=args.density)
+        plan = jaxabc.solve(scene, key=jax.random.key(0))
+        n_seen += 1
+        t0 = time.perf_counter()
+        tab = hindsight.pass_table(scene, plan.path, params=on)
+        t_tab.append(time.perf_counter() - t0)
+        if tab is None:
+            continue
+        row = [seed, scene.movers.count, f"{float(tab.length) * float(tab.spacing):.1f}"]
+        for m in (False, True):
+            t0 = time.perf_counter()
+            runs = jaxabc.simulate_batch(scene, plan.path, keys,
+                                         params=on if m else avoidance.AvoidParams())
+            t_run[m] += time.perf_counter() - t0
+            agree.append(min(independent_check(scene, runs, 0.1)))
+            reached, collided = np.asarray(runs.reached), np.asarray(runs.collided)
+            good = reached & ~collided
+            res[m].append((float(np.mean(good)), int(np.sum(collided)),
+                           int(np.sum(~reached & ~collided))))
+            row += [f"{100 * np.mean(good):.1f} %", int(np.sum(collided)),
+                    int(np.sum(~reached & ~collided))]
+            if m:
+                used = float(np.mean(np.any(np.asarray(runs.rule) == avoidance.TIMED, 1)))
+                bad = np.nonzero(~good)[0]
+                win = np.ones(len(good), bool)
+                if bad.size:  # the judge without the limit (as the suites): winnable?
+                    tracks = np.asarray(hindsight.mover_tracks(scene, keys[bad],
+                                                               steps=runs.usv.shape[1]))
+                    win[bad] = np.asarray(hindsight.can_get_through(scene, plan.path,
+                                                                    tracks)) >= 0
+                row += [f"{100 * used:.0f} %",
+                        f"{_pct(np.mean(good[win]) if win.any() else np.nan)}"]
+        rows.append(row)
+    wall = time.perf_counter() - t_all
+    emit(f"### The timed pass of trapped movers: the {len(rows)} of {n_seen} scenes with a "
+         f"window, {args.rollouts} rollouts each\n")
+
+    def summary(m):
+        x = np.array([r[0] for r in res[m]])
+        if not x.size:
+            return ["-"] * 5
+        return [f"{int(np.sum(x >= 0.995))} / {x.size}", f"{100 * x.mean():.2f} %",
+                f"{100 * x.min():.1f} %", sum(r[1] for r in res[m]),
+                sum(r[2] for r in res[m])]
+    emit(table(["rules", "scenes >= 99.5 %", "mean success", "worst scene",
+                "collided rollouts", "not reached, no collision"],
+               [["without the timed pass (default)"] + summary(False),
+                ["with timed_pass=True"] + summary(True)]))
+    emit("")
+    emit(table(["seed", "movers", "window (cells of path)", "success without",
+                "collided", "not reached", "success with", "collided", "not reached",
+                "rollouts the pass acted in", "success on winnable, with (spare 0)"],
+               sorted(rows, key=lambda r: float(r[3].split()[0]))))
+    emit("")
+    emit(f"Scenes: jaxabc.scenes.random_movers(jax.random.key(seed), {tuple(args.shape)}, "
+         f"density={args.density:g}), seeds {lo}..{hi - 1}"
+         + (" (held out: never tuned on; measured first by this table)"
+            if args.timed_seeds == TIMED_SEEDS else "")
+         + "; plans jaxabc.solve(key=jax.random.key(0)); rollouts jaxabc.simulate_batch over "
+         f"jax.random.split(jax.random.key(77), {args.rollouts}), default AvoidParams and "
+         "AvoidParams(timed_pass=True). Only the scenes where jaxabc.hindsight.pass_table finds a "
+         "trapped mover near the plan are listed: elsewhere the two are the same. Winnable: "
+         "jaxabc.hindsight.can_get_through (no acceleration limit, spare 0) on the failed "
+         "rollouts with the pass. reached and collided agree with the NumPy check in "
+         f"{100 * min(agree, default=1.0):.0f} % of the rollouts. pass_table per scene: "
+         f"median {_med_s(t_tab)}, most {max(t_tab, default=0.0):.1f} s (compilation "
+         "included where a table's shape is new); rollouts "
+         f"{t_run[False]:.0f} s without, {t_run[True]:.0f} s with the pass; wall time "
+         f"{wall:.0f} s (shared machine).")
+    emit("")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--speed-rollouts", type=int, default=1000)
@@ -586,7 +683,10 @@ def main():
                     help="seed:density,... of the judge table (generated 20x20 scenes)")
     ap.add_argument("--judge-rollouts", type=int, default=3,
                     help="failed rollouts per scene searched for the judge table")
-    ap.add_argument("--only", choices=("speed", "suite", "plan", "judge"), default=None)
+    ap.add_argument("--timed-seeds", default=TIMED_SEEDS,
+                    help="seeds lo:hi of the timed-pass table (--only timed)")
+    ap.add_argument("--only", choices=("speed", "suite", "plan", "judge", "timed"),
+                    default=None)
     ap.add_argument("--tiny", action="store_true", help="minute-sized run (not for quoting)")
     args = ap.parse_args()
     args.envs = [int(x) for x in args.envs.split(",")]
@@ -602,11 +702,18 @@ def main():
         args.speed_rollouts, args.envs, args.scenes, args.rollouts = 16, [3], 2, 8
         args.plan_envs, args.plan_repeats = [3], 2
         args.judge_scenes, args.judge_rollouts = "1076:0.18", 1
+        args.timed_seeds = "1076:1077"
     if _judge_scenes(args.judge_scenes) is None:
         ap.error(f"--judge-scenes: expected seed:density,... (density in [0, 1)), got "
                  f"{args.judge_scenes!r}")
     if args.only == "judge" and args.map is not None:
         ap.error("--map: the judge table uses generated scenes (--judge-scenes), not a map")
+    try:
+        t_lo, t_hi = (int(x) for x in args.timed_seeds.split(":"))
+    except ValueError:
+        t_lo, t_hi = 0, 0
+    if t_hi <= t_lo:
+        ap.error(f"--timed-seeds: expected lo:hi with lo < hi, got {args.timed_seeds!r}")
     if args.judge_rollouts < 1:
         ap.error("--judge-rollouts must be >= 1")
     args.before_rollouts = min(args.before_rollouts or args.speed_rollouts,
@@ -627,6 +734,8 @@ def main():
         suite(args, emit)
     if args.only == "judge":  # not part of a plain run: minutes per scene
         judge(args, emit)
+    if args.only == "timed":
+        timed(args, emit)
 
 
 if __name__ == "__main__":

@@ -77,8 +77,9 @@ from jaxabc import clearance
 from jaxabc import currents as _cur
 from jaxabc import movers as _mov
 
-RULES = ("keep", "slow", "stop", "speed", "aside", "back")
+RULES = ("keep", "slow", "stop", "speed", "aside", "back", "timed")
 KEEP, SLOW, STOP, SPEED, ASIDE, BACK = range(6)
+TIMED = 6  # a step of a timed pass of trapped movers (AvoidParams.timed_pass, jaxabc.hindsight)
 _PRIORITY = np.array([0, 2, 5, 1, 3, 4])  # by code: stop > back > aside > slow > speed > keep
 _FASTER = 0.05  # the vehicle counts as faster than a mover ahead by this much speed
 
@@ -129,6 +130,10 @@ class AvoidParams(NamedTuple):
     #                            where it turns (jaxabc.movers.advance holds it for one step;
     #                            None: the simulation's dt, exact; bounce_step where no
     #                            simulation sets it)
+    timed_pass: bool = False  # pass trapped movers by a table of the states that get by them
+    #                           in time (jaxabc.hindsight.pass_table), computed once before
+    #                           the rollouts; near random walkers the rules check the move,
+    #                           and they act where the table has no good next state
 
 
 class Rollout(NamedTuple):
@@ -355,9 +360,10 @@ def separation_of(track, vehicle: Vehicle, movers: MoverView, index, params: Avo
     return reduce(_approach(qx, qy, tau_np, tau, track, movers, params))[0]
 
 
-def _tracks(track, vehicle: Vehicle, params: AvoidParams, index=None):
+def _tracks(track, vehicle: Vehicle, params: AvoidParams, index=None, action=None):
     """The vehicle's predicted positions for :func:`separations`: every (action, fallback)
-    pair, or with ``index`` (into :func:`_actions`, traced) that action's fallbacks alone.
+    pair, or with ``index`` (into :func:`_actions`, traced) that action's fallbacks alone, or
+    with ``action`` (``(speed factor, side)``, traced) those of that action.
 
     The distance along the path depends only on the action's speed factor (few distinct
     values) and the fallback's (three), the lateral offset only on the action's side (three)
@@ -390,7 +396,10 @@ def _tracks(track, vehicle: Vehicle, params: AvoidParams, index=None):
 
     kf, kf_idx = np.unique(ks[fb], return_inverse=True)
     sf, sf_idx = np.unique(sides[fb], return_inverse=True)
-    if index is not None:  # one action: a single speed factor and side
+    if action is not None:  # one action of any speed factor and side
+        ka, ka_idx = jnp.reshape(action[0], (1,)), np.zeros(1, np.int64)
+        sa, sa_idx = jnp.reshape(action[1], (1,)), np.zeros(1, np.int64)
+    elif index is not None:  # one action: a single speed factor and side
         ka, ka_idx = jnp.asarray(ks)[index][None], np.zeros(1, np.int64)
         sa, sa_idx = jnp.asarray(sides)[index][None], np.zeros(1, np.int64)
     else:
@@ -628,6 +637,7 @@ W_CERTAIN = 10.0
 W_MARGIN = 0.3
 MARGIN_CAP = 0.5
 W_SIDE = 0.1
+ALLOW_BONUS = 5.0  # choose(allow=...): a preferred safe action beats any other safe one
 W_STICK = 0.2
 W_STICK_UNSAFE = 0.02
 
@@ -644,6 +654,7 @@ class Observation(NamedTuple):
     # progress made while it was patient not counted (step; None: not tracked, as if it had
     # just made progress)
     waited: jax.Array | None = None
+    t: jax.Array | None = None  # () time since the start (None: not tracked)
 
 
 class Action(NamedTuple):
@@ -724,7 +735,7 @@ def _paper_rule(obs: Observation, params: AvoidParams):
     return rule, side, patient
 
 
-def choose(obs: Observation, track, params: AvoidParams) -> Action:
+def choose(obs: Observation, track, params: AvoidParams, allow=None) -> Action:
     """The paper's rule, checked against the predicted closest approach.
 
     The rule of :func:`decide` acts if its predicted separation (with a way out after it,
@@ -735,7 +746,9 @@ def choose(obs: Observation, track, params: AvoidParams) -> Action:
     largest predicted separation. The code of the action taken is what the rollout records.
     A patient vehicle (:func:`_patient`) has to keep only ``patient_buffer`` from the
     trapped movers (``buffer`` from the others, :func:`_split_separations`), and its rule
-    does not see the trapped movers (:func:`_rule_live`).
+    does not see the trapped movers (:func:`_rule_live`). ``allow``: ``(A,)`` bool, the
+    candidate actions preferred among the safe ones (:data:`ALLOW_BONUS`; the rule acts only
+    if its action is one of them, or none of the safe ones is).
     """
     veh, mv = obs.vehicle, obs.movers
     rule, side, patient = _paper_rule(obs, params)
@@ -747,15 +760,20 @@ def choose(obs: Observation, track, params: AvoidParams) -> Action:
     match = (codes == rule) & (ks == default_k) & (sides == jnp.where(rule == ASIDE, side, 0.0))
     rule_idx = jnp.argmax(jnp.where(match, sep, -jnp.inf))
     safe = sep >= buffer
+    preferred = 0.0
+    if allow is not None:
+        preferred = jnp.where(allow, ALLOW_BONUS, 0.0)
     is_prev = jnp.arange(codes.shape[0]) == obs.prev
     score = jnp.where(
         safe,
-        SAFE_BONUS + ks + W_MARGIN * jnp.minimum(sep - buffer, MARGIN_CAP)
+        SAFE_BONUS + preferred + ks + W_MARGIN * jnp.minimum(sep - buffer, MARGIN_CAP)
         - W_SIDE * jnp.abs(sides) + W_STICK * is_prev,
         sep + W_STICK_UNSAFE * is_prev
         + W_CERTAIN * jnp.minimum(sep_cv - buffer, 0.0))
     best = jnp.argmax(score)
     ok = safe[rule_idx]
+    if allow is not None:
+        ok = ok & (allow[rule_idx] | ~jnp.any(safe & allow))
     return Action(jnp.where(ok, rule, codes[best]).astype(jnp.int32),
                   jnp.where(ok, _action_factor(rule, params), ks[best]),
                   jnp.where(ok, jnp.where(rule == ASIDE, side, 0.0), sides[best]),
@@ -1021,6 +1039,7 @@ class Env(NamedTuple):
     params: AvoidParams  # (static)
     # (M, 2, 2) trapped movers' segment ends, NaN for the others (MoverView.shuttle)
     shuttle: jax.Array | None = None
+    passes: object | None = None  # jaxabc.hindsight.PassTable of the timed pass, or None
 
     def clear_at(self, q):
         """Clearance of points ``q (..., 2)`` from the static obstacles (capped at 2)."""
@@ -1034,7 +1053,7 @@ def make_env(scene, path, *, dt: float = 0.1, params: AvoidParams | None = None)
                 shuttles(scene, dt=dt))
 
 
-def _env(scene, path, dt, params, shuttle) -> Env:
+def _env(scene, path, dt, params, shuttle, passes=None) -> Env:
     """``shuttle``: :func:`shuttles` of the scene, or ``None`` (no mover predicted shuttling).
     A ``params.shuttle_hold`` of None becomes ``dt``: :func:`jaxabc.movers.advance` holds a
     trapped mover for one step where it turns."""
@@ -1042,7 +1061,7 @@ def _env(scene, path, dt, params, shuttle) -> Env:
         params = params._replace(shuttle_hold=float(dt))
     return Env(corridor(scene, path, params), scene.movers, clearance.pad_blocked(scene.grid),
                scene.current, scene.usv_speed, scene.margin, float(dt),
-               tuple(int(s) for s in scene.grid.shape[-2:]), params, shuttle)
+               tuple(int(s) for s in scene.grid.shape[-2:]), params, shuttle, passes)
 
 
 def shuttles(scene, *, dt: float = 0.1):
@@ -1110,7 +1129,8 @@ def observe(state: EnvState, env: Env) -> Observation:
     return Observation(Vehicle(p, e, s_nom, state.k, state.sigma, state.offset, env.v0),
                        MoverView(state.pos, state.vel, mv.radius, mv.mask, mv.walk, mv.speed,
                                  env.shuttle),
-                       left >= full, right >= full, state.prev, state.t - state.since)
+                       left >= full, right >= full, state.prev, state.t - state.since,
+                       state.t)
 
 
 def _ground_speed(p, e, env: Env, factor):
@@ -1122,7 +1142,9 @@ def _ground_speed(p, e, env: Env, factor):
 
 def rules_policy(obs: Observation, env: Env) -> Action:
     """The avoidance rules (:func:`choose`); the prediction is skipped when no mover is within
-    the safety distance (the rules then keep going on the track)."""
+    the safety distance (the rules then keep going on the track). With a timed pass
+    (``env.passes``, ``AvoidParams.timed_pass``) its move acts where it may
+    (:func:`_timed_action`)."""
     if obs.movers.pos.shape[0] == 0:
         return _keep(obs.vehicle.s_nom.dtype)
     dtype = obs.vehicle.s_nom.dtype
@@ -1134,7 +1156,79 @@ def rules_policy(obs: Observation, env: Env) -> Action:
         return jax.lax.cond(_is_patient(o, params), lambda o: choose(o, env.corridor, fine),
                             lambda o: checked_choose(o, env.corridor, params), o)
 
-    return jax.lax.cond(jnp.any(near_mask(obs, params)), act, lambda o: _keep(dtype), obs)
+    def rules(o):
+        return jax.lax.cond(jnp.any(near_mask(o, params)), act, lambda o: _keep(dtype), o)
+
+    if env.passes is None:
+        return rules(obs)
+    use, timed, mixed = _timed_action(obs, env)
+    clear = jax.lax.cond(mixed, lambda o: _timed_move_safe(o, timed, env),
+                         lambda o: jnp.asarray(False), obs)
+    use, mixed = use | (mixed & clear), mixed & ~clear
+    branch = jnp.where(use, 0, jnp.where(mixed, 1, 2))
+    return jax.lax.switch(branch, [lambda o: timed, lambda o: _timed_rules(o, env), rules], obs)
+
+
+def _timed_move_safe(obs: Observation, act: Action, env: Env):
+    """``()`` bool: the timed pass's move ``act`` keeps ``buffer`` from the random walkers
+    within ``safe_distance``, as :func:`separations` predicts it (held for ``commit``, then
+    the best way out); the constant-velocity movers are the pass's affair. (Predicting it
+    against every mover near, as a patient vehicle would, rejected most of the pass's moves
+    near a walker on tuning seed 1076, whose movers it then timed out among.)"""
+    params, mv = env.params, obs.movers
+    live = near_mask(obs, params) & mv.walk
+    tau_np, tau, qx, qy, reduce = _tracks(env.corridor, obs.vehicle, params,
+                                          action=(act.target, act.side))
+    sep = reduce(_approach(qx, qy, tau_np, tau, env.corridor, mv._replace(live=live),
+                           params))[0]
+    return sep >= params.buffer
+
+
+def _timed_action(obs: Observation, env: Env):
+    """``(use, action, mixed)``: the timed pass's move (:func:`jaxabc.hindsight.pass_action`,
+    code ``TIMED``) and whether it acts: the vehicle is in the window of ``env.passes`` with
+    a good next state and no random walker within ``safe_distance``; ``mixed``: the same
+    with a walker near (then the move acts if it is predicted safe, :func:`_timed_move_safe`,
+    and :func:`_timed_rules` otherwise). The move is exact: its speed factor and offset are
+    at most one step's change away (the vehicle steering for an offset inside the corridor).
+    """
+    from jaxabc import hindsight as _hs
+
+    veh, mv, params = obs.vehicle, obs.movers, env.params
+    here = env.corridor.clip(veh.sigma, veh.offset)
+    step_i = jnp.round(obs.t / env.dt).astype(jnp.int32)
+    ok, target, off_to = _hs.pass_action(env.passes, veh.sigma, here, veh.k, step_i)
+    # Steering for an offset outside the corridor (after stepping aside where it narrows),
+    # the vehicle cannot reach the pass's offset in a step: the rules act until it can.
+    ok = ok & (jnp.abs(veh.offset - here) < 1e-3)
+    walker = jnp.any(near_mask(obs, params) & mv.walk)
+    dtype = veh.s_nom.dtype
+    act = Action(jnp.asarray(TIMED, jnp.int32), target.astype(dtype),
+                 (off_to / params.aside_offset).astype(dtype), obs.prev.astype(jnp.int32))
+    return ok & ~walker, act, ok & walker
+
+
+def _timed_rules(obs: Observation, env: Env) -> Action:
+    """The rules for a vehicle on a timed pass with a random walker near: as a patient one
+    (:func:`_patient`: ``patient_buffer`` from the trapped movers, which its rule does not
+    see, and the finer prediction), preferring among the safe candidate actions those whose
+    next state is a good one of the pass (:func:`jaxabc.hindsight.is_good`), so that the pass
+    can go on. Where no action is safe, the least bad acts, as for :func:`choose`: leaving
+    the pass may cost time, a walker's approach a collision."""
+    from jaxabc import hindsight as _hs
+
+    params, c, veh = env.params, env.corridor, obs.vehicle
+    _, ks, sides = _actions(params)
+    dk = params.accel * env.dt / jnp.maximum(env.v0, 1e-6)
+    k2 = veh.k + jnp.clip(ks - veh.k, -dk, dk)
+    lat = params.aside_speed * env.dt
+    off2 = veh.offset + jnp.clip(sides * params.aside_offset - veh.offset, -lat, lat)
+    sig2 = jnp.clip(veh.sigma + k2 * veh.s_nom * env.dt, 0.0, c.total)
+    step_i = jnp.round(obs.t / env.dt).astype(jnp.int32)
+    allow = _hs.is_good(env.passes, sig2, c.clip(sig2, off2), k2, step_i)
+    fine = _patient_params(env)
+    patient = obs._replace(waited=jnp.asarray(jnp.inf, veh.s_nom.dtype))
+    return choose(patient, c, params if fine is None else fine, allow=allow)
 
 
 def blind_policy(obs: Observation, env: Env) -> Action:
@@ -1391,6 +1485,18 @@ def default_steps(scene, dt: float) -> int:
     return int(round(DEFAULT_CROSSINGS * (h + w) / dt))
 
 
+def _pass_table(scene, result, dt, steps, params):
+    """:func:`jaxabc.hindsight.pass_table` for ``params.timed_pass``, which needs a concrete
+    scene and path (it is computed on the host before the rollouts)."""
+    from jaxabc import hindsight as _hs
+
+    path = getattr(result, "path", result)
+    if not all(_is_concrete(a) for a in jax.tree_util.tree_leaves((scene, path))):
+        raise ValueError("params: timed_pass needs a concrete scene and path (its table is "
+                         "computed before the rollouts); vmap over keys, not scenes")
+    return _hs.pass_table(scene, path, dt=dt, steps=steps, params=params)
+
+
 def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
              rules: bool = True, params: AvoidParams | None = None) -> Rollout:
     """Simulates the vehicle following a planned path among the scene's movers.
@@ -1405,7 +1511,9 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
       steps: number of steps, an integer >= 1 (static); default ``4 (H + W) / dt``, enough
         for a vehicle of unit speed to cross the map twice.
       rules: apply the avoidance rules (``False``: follow the path blindly).
-      params: :class:`AvoidParams`.
+      params: :class:`AvoidParams`. With ``timed_pass``, the table of
+        :func:`jaxabc.hindsight.pass_table` is computed first (the scene and path must be
+        concrete: vmap over keys, not scenes), and the vehicle passes trapped movers by it.
 
     The mission ends when the vehicle arrives: from then on nothing moves, and the remaining
     rows of the trajectories repeat the final state. Steps run in chunks of ``CHUNK`` and stop
@@ -1436,6 +1544,8 @@ def simulate(scene, result, *, key, dt: float = 0.1, steps: int | None = None,
     _check(scene, result, dt, steps, params)
     steps = default_steps(scene, dt) if steps is None else int(steps)
     env = make_env(scene, result, dt=dt, params=params)
+    if params.timed_pass and rules:
+        env = env._replace(passes=_pass_table(scene, result, dt, steps, params))
     policy = rules_policy if rules else blind_policy
     keys = jax.random.split(key, steps)
     obs, st = reset(keys[0], scene, env)
@@ -1547,12 +1657,12 @@ def _pool_reset(scene, path, keys, obs, st, fresh, shuttle, *, dt, params):
 
 
 @functools.partial(jax.jit, static_argnames=("dt", "params", "rules", "chunk", "group"))
-def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, low, shuttle, *, dt, params, rules,
-                chunk, group):
+def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, low, shuttle, passes, *, dt, params,
+                rules, chunk, group):
     """``chunk`` steps of the pool; ``low`` carries each slot's smallest separation and
     clearance so far over the rows of its rollout (what :func:`summarize` takes the minimum
     of: separations up to arrival, clearances of every row)."""
-    env = _env(scene, path, dt, params, shuttle)
+    env = _env(scene, path, dt, params, shuttle, passes)
     busy0 = ids >= 0
     steps = step_keys.shape[1] - chunk  # (see simulate_batch)
     rows = jnp.clip(t0[:, None] + jnp.arange(chunk), 0, step_keys.shape[1] - 1)
@@ -1563,7 +1673,18 @@ def _pool_chunk(scene, path, step_keys, ids, t0, obs, st, low, shuttle, *, dt, p
         obs, st, (msep, mclr) = carry
         k, i = x
         if rules and mv.pos.shape[0] > 0:
-            act = _grouped_rules(obs, busy0 & ~jnp.isfinite(st.arrived), env, group)
+            going = busy0 & ~jnp.isfinite(st.arrived)
+            if passes is None:
+                act = _grouped_rules(obs, going, env, group)
+            else:
+                use, timed, mixed = jax.vmap(lambda o: _timed_action(o, env))(obs)
+                use, mixed = use & going, mixed & going
+                clear = _gathered(lambda src: _timed_move_safe(*src, env), mixed,
+                                  (obs, timed), jnp.zeros_like(mixed), group)
+                use, mixed = use | (mixed & clear), mixed & ~clear
+                act = _grouped_rules(obs, going & ~use & ~mixed, env, group)
+                act = jax.tree_util.tree_map(lambda a, b: jnp.where(use, a, b), timed, act)
+                act = _gathered(lambda o: _timed_rules(o, env), mixed, obs, act, group)
         else:
             act = jax.vmap(lambda o: blind_policy(o, env))(obs)
         obs2, st2, frame = jax.vmap(lambda k, s, a: step(k, s, a, env))(k, st, act)
@@ -1595,7 +1716,7 @@ def _pool_finish(scene, path, arrived, last, clear_low, n_run, steps, *, dt, par
 def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = None,
                    rules: bool = True, params: AvoidParams | None = None, slots: int = 128,
                    chunk: int = 100, group: int = 16, progress: bool = False,
-                   threads: int | None = None) -> Rollout:
+                   threads: int | None = None, _passes=None) -> Rollout:
     """Many rollouts of :func:`simulate`, one per key, without waiting for the slowest.
 
     The rollouts run in a pool of ``slots`` jitted in lock-step, ``chunk`` steps at a time;
@@ -1642,10 +1763,15 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
     from jaxabc import batching
 
     threads = batching.default_threads(threads)
+    passes = _passes
     if threads > 1 and keys.ndim == 1 and keys.shape[0] >= 2:
+        if passes is None and params.timed_pass and rules:
+            passes = _pass_table(scene, path, dt, steps, params)  # once for every pool
+            if passes is None:  # nothing to time: the pools need not look again
+                params = params._replace(timed_pass=False)
         return _threaded_rollouts(scene, path, keys, threads, progress, dict(
             dt=dt, steps=steps, rules=rules, params=params, slots=slots, chunk=chunk,
-            group=group))
+            group=group, _passes=passes))
     if not jnp.issubdtype(keys.dtype, jax.dtypes.prng_key) or keys.ndim != 1:
         raise ValueError(f"keys: expected a 1-d array of PRNG keys (jax.random.split(key, n)),"
                          f" got dtype {keys.dtype} and shape {keys.shape}")
@@ -1675,6 +1801,8 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
     # about a tenth of the rollouts' time where it is computed).
     shuttle = shuttles(scene, dt=dt)
     shuttle = shuttle if bool(np.any(np.isfinite(np.asarray(shuttle)))) else None
+    if passes is None and params.timed_pass and rules:
+        passes = _pass_table(scene, path, dt, steps, params)
     kw = dict(dt=float(dt), params=params)
     o0, s0 = jax.vmap(lambda k: reset(k, scene, _env(scene, path, dt, params, shuttle)))(
         jnp.repeat(first[:1], s))
@@ -1703,7 +1831,7 @@ def simulate_batch(scene, result, keys, *, dt: float = 0.1, steps: int | None = 
                 break
             obs, st, low, fr = _pool_chunk(scene, path, step_keys, jnp.asarray(ids),
                                            jnp.asarray(t0), obs, st, low, shuttle,
-                                           rules=bool(rules),
+                                           passes, rules=bool(rules),
                                            chunk=chunk, group=group, **kw)
             fr = jax.tree_util.tree_map(np.asarray, fr)
             b = np.nonzero(busy)[0]

@@ -14,11 +14,25 @@ search, whose speeds are rounded down to whole samples), so the rules' success i
 the winnable ones, and an unwinnable one must end "not reached, no collision". With
 ``accel_limit=True`` the search also respects the vehicle's acceleration limit, on a lattice
 that holds every speed and arc length the simulated vehicle reaches (:func:`speed_lattice`).
+
+**The timed pass.** A trapped constant-velocity mover (:func:`jaxabc.movers.trapped`)
+shuttling across a one-cell passage can be passed only by a dash timed to its shuttle, which
+the avoidance rules, looking ``horizon`` ahead, do not find (docs/algorithm.md). But the
+constant-velocity movers' motion does not depend on the key, so which vehicle states get past
+them in time is known before any rollout: :func:`pass_table` searches the same lattice
+backwards in time, in the window of the path where a trapped mover can reach the vehicle, and
+keeps for every step the states at least ``spare`` clear of every constant-velocity mover from
+which the window's far end can be reached so. With ``AvoidParams(timed_pass=True)`` a rollout
+looks its next state up (:func:`pass_action`): in the window, with a good next state, it takes
+the good one that makes the most progress (``Rollout.rule`` code ``TIMED``), near a random
+walker only if that move is predicted to keep the rules' buffer from the walkers, and
+otherwise the rules act (as a patient vehicle, preferring moves that keep the pass going).
 """
 
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -401,3 +415,234 @@ def _judge(scene, path, tracks, dt, spare, params, chunk, *, to_goal, accel_limi
     if tracks.shape[0] == 0:
         return jnp.zeros((0,), jnp.int32 if to_goal else bool)
     return jax.vmap(lambda t: f(tracks=t)[0 if to_goal else 1])(tracks)
+
+
+# --------------------------------------------------------------------------------------------
+# The timed pass: the same lattice searched backwards from a window's far end, over the
+# constant-velocity movers' motion (known before the rollouts), as a policy.
+# --------------------------------------------------------------------------------------------
+
+REACH = 0.5  # cells beyond radius + aside_offset + spare where a trapped mover counts as near
+LEAD = 1.0  # cells of path before the first near point where the window starts (to brake)
+MAX_TABLE_BYTES = 256 * 2 ** 20  # a longer horizon is cut to fit (the rules act after it)
+ROWS = 128  # the window's arc lengths are padded to a multiple of this
+
+
+class PassTable(NamedTuple):
+    """The states of a timed pass (a pytree; :func:`pass_table`).
+
+    Bit ``j`` of ``good[t, i, l]`` is set when the state after step ``t`` at arc length
+    ``(start + i) * spacing``, lateral offset ``(l - levels) * step_off`` and speed factor
+    ``(k_lo + j) * u`` is at least the table's spare clear of every constant-velocity mover
+    and the window's last arc length (``i = W - 1``) can be reached from it so, at the
+    acceleration limit, by step ``T - 1``.
+    """
+
+    good: jax.Array  # (T, W', L) uint32 (rows from W on: padding, never good)
+    start: jax.Array  # () int32 first lattice arc length of the window
+    length: jax.Array  # () int32 W, the window's arc lengths
+    spacing: jax.Array  # () lattice arc-length spacing
+    step_off: jax.Array  # () lattice offset spacing
+    u: jax.Array  # () speed factor of one level
+    k_lo: jax.Array  # () int32 lowest speed level
+    levels: jax.Array  # () int32 offset levels to either side
+
+
+def _pull(h, k_lo, n):
+    """``out[i, l, j] = h[clip(i + k_lo + j, 0, n - 1), l, j]``: whether the state at arc
+    length ``i`` gets to a set one in ``h`` at speed level ``k_lo + j`` (the arc length
+    clipped to the window's ``n`` points, as the forward search clips it to the path)."""
+    w, _, n_v = h.shape
+    idx = jnp.clip(jnp.arange(w)[:, None] + k_lo + jnp.arange(n_v)[None, :], 0, n - 1)
+    return jnp.take_along_axis(h, idx[:, None, :], axis=0)
+
+
+def _pack(b):
+    """``(..., V)`` bool to ``(...)`` uint32, bit ``j`` for entry ``j`` (``V <= 32``)."""
+    bits = jnp.left_shift(jnp.uint32(1), jnp.arange(b.shape[-1], dtype=jnp.uint32))
+    return jnp.sum(jnp.where(b, bits, jnp.uint32(0)), -1, dtype=jnp.uint32)
+
+
+@functools.partial(jax.jit, static_argnames=("k_lo", "n_v", "dv"))
+def _table(px, py, allowed, tracks, radius, live, reach2, n, *, k_lo, n_v, dv):
+    """The packed good states (:class:`PassTable`) of a window of ``n`` arc lengths (the rows
+    of ``px, py, allowed`` from ``n`` on are padding), backwards over ``tracks``."""
+    w, n_l = allowed.shape
+    exit_ = (jnp.arange(w) == n - 1)[:, None] & allowed
+
+    def pre(h):
+        moved = _pull(h, k_lo, n)
+        moved = moved | _shift(moved, 1, 1) | _shift(moved, -1, 1)
+        g = moved
+        for d in range(1, dv + 1):
+            g = g | _shift(moved, d, 2) | _shift(moved, -d, 2)
+        return g
+
+    def back(h_next, m):
+        clear = allowed & _clear(px, py, m, reach2, live)
+        h = (pre(h_next) | exit_[..., None]) & clear[..., None]
+        return h, _pack(h)
+
+    last = jnp.broadcast_to(exit_[..., None], (w, n_l, n_v))
+    _, packed = jax.lax.scan(back, last, tracks[::-1])
+    return packed[::-1]
+
+
+def _point_segment(x, y, a, b):
+    """Distance of points ``x, y`` (numpy) from the segment ``a``-``b``."""
+    d = b - a
+    ln2 = float(d @ d)
+    t = np.zeros_like(x) if ln2 < 1e-12 else np.clip(((x - a[0]) * d[0] + (y - a[1]) * d[1])
+                                                     / ln2, 0.0, 1.0)
+    return np.hypot(x - (a[0] + t * d[0]), y - (a[1] + t * d[1]))
+
+
+def pass_table(scene, path, *, dt: float = 0.1, steps: int | None = None,
+               params: _av.AvoidParams | None = None, spare: float | None = None):
+    """The :class:`PassTable` of a scene and path, or None where there is nothing to time.
+
+    The window is the stretch of ``path`` whose track comes within ``radius + aside_offset +
+    spare + REACH`` of a trapped mover's segment (:func:`jaxabc.avoidance.shuttles`), from
+    ``LEAD`` cells before its first such point (room to brake) to just past its last. Over it,
+    backwards from step ``steps - 1``, the search of :func:`can_get_through`
+    with ``accel_limit=True`` (the same lattice and motions) keeps the states at least
+    ``spare`` beyond the radius of every constant-velocity mover (trapped or not: their motion
+    does not depend on the key) from which the window's far end can be reached so. Random
+    walkers are not in it: near one, the rules act.
+
+    Args:
+      scene: an unbatched, concrete :class:`jaxabc.Scene`.
+      path: the planned path (or a Result), as given to :func:`jaxabc.simulate`.
+      dt: the rollouts' time step.
+      steps: the rollouts' steps (default :func:`jaxabc.avoidance.default_steps`); a horizon
+        whose table would exceed ``MAX_TABLE_BYTES`` is cut to fit.
+      params: the rollouts' :class:`jaxabc.avoidance.AvoidParams`.
+      spare: separation beyond a mover's radius that counts as clear; default
+        ``params.patient_buffer`` (what a patient vehicle keeps from a trapped mover).
+
+    Returns:
+      A :class:`PassTable`, or None: no trapped mover near the path, a scene with a current
+      (the lattice assumes the speed over ground is the speed through the water), or a speed
+      lattice of more than 32 levels.
+
+    Examples:
+      >>> import numpy as np, jaxabc
+      >>> g = np.ones((5, 9), bool); g[2] = False; g[1:4, 4] = False  # a channel, a side bay
+      >>> mv = jaxabc.Movers.constant_velocity([[4.5, 3.6]], [[0.0, -0.5]], radius=0.4)
+      >>> sc = jaxabc.Scene.from_grid(g, (0.5, 2.5), (8.5, 2.5), movers=mv, margin=0.3)
+      >>> tab = jaxabc.hindsight.pass_table(sc, np.array([[0.5, 2.5], [8.5, 2.5]]), steps=300)
+      >>> tab.good.shape[0], int(tab.start) > 0
+      (300, True)
+    """
+    params = _av.AvoidParams() if params is None else params
+    spare = float(params.patient_buffer if spare is None else spare)
+    if not np.isfinite(spare) or spare < 0:
+        raise ValueError(f"spare: expected a finite number >= 0, got {spare!r}")
+    p = _av.check_simulate_args(scene, path, dt=dt, steps=steps, params=params)
+    steps = _av.default_steps(scene, dt) if steps is None else int(steps)
+    if np.any(np.asarray(scene.current) != 0):
+        return None
+    mv = scene.movers
+    mask, walk = np.asarray(mv.mask, bool), np.asarray(mv.walk, bool)
+    ends = np.asarray(_av.shuttles(scene, dt=dt))
+    trapped = mask & ~walk & np.isfinite(ends[:, 0, 0])
+    if not trapped.any():
+        return None
+    v0 = float(scene.usv_speed)
+    u, spacing, k_lo, k_hi, _ = speed_lattice(params, dt, v0)
+    n_v = k_hi - k_lo + 1
+    if n_v > 32:
+        return None
+    c = _av.corridor(scene, p, params)
+    total = float(c.total)
+    n_p = int(np.ceil(total / spacing - 1e-6)) + 1
+    sig = np.minimum(spacing * np.arange(n_p), total)
+    gx, gy = (np.asarray(a) for a in c.track(jnp.asarray(sig), jnp.zeros(n_p)))
+    radius = np.asarray(mv.radius)
+    near = np.zeros(n_p, bool)
+    for j in np.nonzero(trapped)[0]:
+        near |= _point_segment(gx, gy, ends[j, 0], ends[j, 1]) < (
+            radius[j] + params.aside_offset + spare + REACH)
+    if not near.any():
+        return None
+    idx = np.nonzero(near)[0]
+    lo = max(0, int(idx[0]) - int(np.ceil(LEAD / spacing)))
+    hi = min(n_p - 1, int(idx[-1]) + 1)
+    w = hi - lo + 1
+    w_pad = -(-w // ROWS) * ROWS  # windows of one size share their compilations
+    step_off, levels = _lateral(params, dt)
+    off = step_off * np.arange(-levels, levels + 1)
+    sw = jnp.asarray(sig[np.minimum(np.arange(lo, lo + w_pad), hi)])
+    px, py = c.track(sw[:, None], jnp.asarray(off)[None, :])
+    allowed = _allowed(jnp.asarray(off), *c.room(sw)) & (jnp.arange(w_pad) < w)[:, None]
+    horizon = int(min(steps, max(1, MAX_TABLE_BYTES // (4 * w_pad * off.size))))
+    cv = scene._replace(movers=mv._replace(mask=jnp.asarray(mask & ~walk)))
+    tracks = mover_tracks(cv, jax.random.key(0)[None], steps=horizon, dt=dt)[0]
+    reach2 = jnp.maximum(jnp.asarray(radius) + spare, 0.0) ** 2
+    good = _table(px, py, allowed, tracks, jnp.asarray(radius),
+                  jnp.asarray(mask & ~walk), reach2, jnp.asarray(w, jnp.int32), k_lo=k_lo,
+                  n_v=n_v, dv=LEVELS_PER_STEP)
+    return PassTable(good, jnp.asarray(lo, jnp.int32), jnp.asarray(w, jnp.int32),
+                     jnp.asarray(spacing, jnp.float32),
+                     jnp.asarray(step_off, jnp.float32), jnp.asarray(u, jnp.float32),
+                     jnp.asarray(k_lo, jnp.int32), jnp.asarray(levels, jnp.int32))
+
+
+def pass_action(table: PassTable, sigma, offset, k, step):
+    """The timed pass's next move from a vehicle state (traceable, unbatched).
+
+    Args:
+      table: a :class:`PassTable`.
+      sigma: arc length along the path.
+      offset: the lateral offset the vehicle is at (clipped to the corridor).
+      k: its speed factor.
+      step: the step about to be taken (0-based; ``round(t / dt)``).
+
+    Returns:
+      ``(ok, target, offset_to)``: whether the vehicle is in the window with a good next
+      state (then it should take it), the speed factor and the offset of that state: of the
+      good ones (:func:`is_good`; a speed level at most ``LEVELS_PER_STEP`` and an offset at
+      most one level away), the fastest, then the nearest the track.
+    """
+    n_l = table.good.shape[2]
+    i = jnp.round(sigma / table.spacing).astype(jnp.int32) - table.start
+    l0 = jnp.round(offset / table.step_off).astype(jnp.int32) + table.levels
+    v = jnp.round(k / table.u).astype(jnp.int32)
+    v2 = (v + jnp.arange(-LEVELS_PER_STEP, LEVELS_PER_STEP + 1))[:, None]  # (5, 1)
+    l2 = (l0 + jnp.arange(-1, 2))[None, :]  # (1, 3)
+    i2 = jnp.minimum(i + v2, table.length - 1)  # past the window's end: at it, as searched
+    cand = is_good(table, (table.start + i2) * table.spacing,
+                   (l2 - table.levels) * table.step_off, v2 * table.u, step)
+    cand = cand & (l2 >= 0) & (l2 < n_l)
+    score = v2 * (2 * n_l + 1) - jnp.abs(l2 - table.levels)
+    best = jnp.argmax(jnp.where(cand, score, jnp.iinfo(jnp.int32).min).reshape(-1))
+    bv = v2.reshape(-1)[best // 3]
+    bl = l2.reshape(-1)[best % 3]
+    ok = (i >= 0) & (i < table.length - 1) & (step >= 0) & jnp.any(cand)
+    dtype = jnp.asarray(k).dtype
+    return (ok & (step < table.good.shape[0]), (bv * table.u).astype(dtype),
+            ((bl - table.levels) * table.step_off).astype(dtype))
+
+
+def is_good(table: PassTable, sigma, offset, k, step):
+    """Whether the states at ``sigma, offset, k`` (arrays of one shape) after step ``step``
+    are good ones of ``table`` (traceable). States before the window or past its end count
+    as good (the table does not restrict them), and so do all after its last step.
+
+    Args:
+      table: a :class:`PassTable`.
+      sigma: arc lengths along the path.
+      offset: the lateral offsets the vehicle is at (clipped to the corridor).
+      k: speed factors.
+      step: the step (0-based) after which the states are taken.
+    """
+    t_n, _, n_l = table.good.shape
+    w = table.length
+    i = jnp.round(sigma / table.spacing).astype(jnp.int32) - table.start
+    l2 = jnp.round(offset / table.step_off).astype(jnp.int32) + table.levels
+    j = jnp.round(k / table.u).astype(jnp.int32) - table.k_lo
+    word = table.good[jnp.clip(step, 0, t_n - 1), jnp.clip(i, 0, w - 1),
+                      jnp.clip(l2, 0, n_l - 1)]
+    bit = (jnp.right_shift(word, jnp.clip(j, 0, 31).astype(jnp.uint32)) & 1) == 1
+    inside = bit & (j >= 0) & (j < 32) & (l2 >= 0) & (l2 < n_l)
+    return (i < 0) | (i > w - 1) | (step >= t_n) | inside

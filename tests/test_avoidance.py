@@ -54,8 +54,8 @@ def _np(tree):
 
 
 def test_rule_codes():
-    assert RULES == ("keep", "slow", "stop", "speed", "aside", "back")
-    assert (KEEP, SLOW, STOP, SPEED, ASIDE, BACK) == (0, 1, 2, 3, 4, 5)
+    assert RULES == ("keep", "slow", "stop", "speed", "aside", "back", "timed")
+    assert (KEEP, SLOW, STOP, SPEED, ASIDE, BACK, avoidance.TIMED) == (0, 1, 2, 3, 4, 5, 6)
 
 
 def test_conflict_point_by_hand():
