@@ -242,6 +242,8 @@ def paper_movers(i: int, *, key=None, radius: float = 0.3, step: float = 0.3,
 # add_movers seeds 34000-34049 on MovingAI's random-32-32-10, 36000-36049 on arena and
 # 35000-35029 on room-64-64-8 (benchmarks/movers.py --map). Seed 20000 at density 0.28 (of
 # 20000-20099, measured at 50 rollouts) and room seed 35024 were looked into afterwards.
+# Seeds 37000-37299 (density 0.28) are held out for the timed pass (AvoidParams.timed_pass):
+# measured once (benchmarks/movers.py --only timed), never tuned on.
 TUNING_SEEDS = tuple(range(0, 200))
 HELD_OUT_SEEDS = tuple(range(10_000, 10_100))
 
