@@ -1219,10 +1219,7 @@ def _timed_rules(obs: Observation, env: Env) -> Action:
 
     params, c, veh = env.params, env.corridor, obs.vehicle
     _, ks, sides = _actions(params)
-    dk = params.accel * env.dt / jnp.maximum(env.v0, 1e-6)
-    k2 = veh.k + jnp.clip(ks - veh.k, -dk, dk)
-    lat = params.aside_speed * env.dt
-    off2 = veh.offset + jnp.clip(sides * params.aside_offset - veh.offset, -lat, lat)
+    k2, off2 = _toward(veh.k, veh.offset, ks, sides, env)
     sig2 = jnp.clip(veh.sigma + k2 * veh.s_nom * env.dt, 0.0, c.total)
     step_i = jnp.round(obs.t / env.dt).astype(jnp.int32)
     allow = _hs.is_good(env.passes, sig2, c.clip(sig2, off2), k2, step_i)
@@ -1246,6 +1243,17 @@ def reset(key, scene, env: Env) -> tuple[Observation, EnvState]:
                   pos, vel, jnp.asarray(0.0, dtype), jnp.asarray(jnp.inf, dtype),
                   jnp.asarray(0, jnp.int32), jnp.asarray(0.0, dtype), jnp.asarray(0.0, dtype))
     return observe(st, env), st
+
+
+def _toward(k, offset, target, side, env: Env):
+    """The speed factor and the steered offset after a step from ``k, offset`` towards the
+    speed factor ``target`` and the lateral target ``side * aside_offset``, at the
+    acceleration and lateral-speed limits (as :func:`step` moves; any shapes)."""
+    params = env.params
+    dk = params.accel * env.dt / jnp.maximum(env.v0, 1e-6)
+    lat = params.aside_speed * env.dt
+    return (k + jnp.clip(target - k, -dk, dk),
+            offset + jnp.clip(side * params.aside_offset - offset, -lat, lat))
 
 
 def step(key, state: EnvState, action: Action, env: Env):
@@ -1272,12 +1280,9 @@ def step(key, state: EnvState, action: Action, env: Env):
     arrived = jnp.isfinite(st.arrived)
     rule = jnp.where(arrived, KEEP, action.rule)
     target = jnp.where(arrived, 1.0, action.target)
-    dk = params.accel * dt / jnp.maximum(env.v0, 1e-6)
-    k_new = st.k + jnp.clip(target - st.k, -dk, dk)
     # Lateral motion: step aside, or drift back to the track; never into the margin.
-    lat_target = action.side * params.aside_offset
+    k_new, off_new = _toward(st.k, st.offset, target, action.side, env)
     lat = params.aside_speed * dt
-    off_new = st.offset + jnp.clip(lat_target - st.offset, -lat, lat)
     speed_ground = jnp.where(k_new > 1.0, s_nom + (k_new - 1.0) / (params.fast_factor - 1.0)
                              * (s_fast - s_nom), k_new * s_nom)
     sigma_new = jnp.clip(st.sigma + speed_ground * dt, 0.0, total)

@@ -331,15 +331,26 @@ def speed_lattice(params: _av.AvoidParams, dt: float, usv_speed: float = 1.0):
 MAX_LATTICE = 4_000_000  # states (arc lengths x offsets x speeds) of the accel_limit search
 
 
+def _accel_lattice(scene, p, params, dt):
+    """The lattice of the search with the acceleration limit along the checked path ``p``
+    (shared by :func:`_search_accel` and :func:`pass_table`).
+
+    Returns:
+      ``(corridor, (u, spacing, k_lo, k_hi, k0), path length, arc lengths, (step, levels))``:
+      :func:`speed_lattice`, the number of lattice arc lengths and :func:`_lateral`.
+    """
+    c = _av.corridor(scene, p, params)
+    speeds = speed_lattice(params, dt, float(scene.usv_speed))
+    total = float(c.total)
+    n_p = int(np.ceil(total / speeds[1] - 1e-6)) + 1
+    return c, speeds, total, n_p, _lateral(params, dt)
+
+
 def _search_accel(scene, p, params, dt, spare, chunk, *, to_goal):
     """The :func:`_reach_accel` search along ``p`` (the lattice of :func:`speed_lattice`),
     with the mover tracks left open."""
-    c = _av.corridor(scene, p, params)
-    v0 = float(scene.usv_speed)
-    _, spacing, k_lo, k_hi, k0 = speed_lattice(params, dt, v0)
-    total = float(c.total)
-    n_p = int(np.ceil(total / spacing - 1e-6)) + 1
-    step_off, levels = _lateral(params, dt)
+    c, (_, spacing, k_lo, k_hi, k0), total, n_p, (step_off, levels) = _accel_lattice(
+        scene, p, params, dt)
     n_states = n_p * (2 * levels + 1) * (k_hi - k_lo + 1)
     if n_states > MAX_LATTICE:
         raise ValueError(f"path: {n_states} states of the acceleration-limited search (a path "
@@ -548,14 +559,11 @@ def pass_table(scene, path, *, dt: float = 0.1, steps: int | None = None,
     trapped = mask & ~walk & np.isfinite(ends[:, 0, 0])
     if not trapped.any():
         return None
-    v0 = float(scene.usv_speed)
-    u, spacing, k_lo, k_hi, _ = speed_lattice(params, dt, v0)
+    c, (u, spacing, k_lo, k_hi, _), total, n_p, (step_off, levels) = _accel_lattice(
+        scene, p, params, dt)
     n_v = k_hi - k_lo + 1
     if n_v > 32:
         return None
-    c = _av.corridor(scene, p, params)
-    total = float(c.total)
-    n_p = int(np.ceil(total / spacing - 1e-6)) + 1
     sig = np.minimum(spacing * np.arange(n_p), total)
     gx, gy = (np.asarray(a) for a in c.track(jnp.asarray(sig), jnp.zeros(n_p)))
     radius = np.asarray(mv.radius)
@@ -570,7 +578,6 @@ def pass_table(scene, path, *, dt: float = 0.1, steps: int | None = None,
     hi = min(n_p - 1, int(idx[-1]) + 1)
     w = hi - lo + 1
     w_pad = -(-w // ROWS) * ROWS  # windows of one size share their compilations
-    step_off, levels = _lateral(params, dt)
     off = step_off * np.arange(-levels, levels + 1)
     sw = jnp.asarray(sig[np.minimum(np.arange(lo, lo + w_pad), hi)])
     px, py = c.track(sw[:, None], jnp.asarray(off)[None, :])
